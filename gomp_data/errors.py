@@ -1,0 +1,21 @@
+"""Errors the pipeline records per object instead of crashing a build."""
+
+
+class GompDataError(Exception):
+    """Base of every expected, per-object failure; its message names the problem."""
+
+
+class SourceError(GompDataError):
+    """An object could not be obtained: unknown id, unreachable mirror, bad archive."""
+
+
+class MeshError(GompDataError):
+    """A mesh is unusable: empty, unparsable, non-finite, flat, not repairable."""
+
+
+class DecompositionError(GompDataError):
+    """Convex decomposition could not meet its hull budget and fidelity target."""
+
+
+class ConfigError(GompDataError):
+    """A usage or configuration problem; the CLI exits 2 for it."""
