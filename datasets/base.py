@@ -1,0 +1,53 @@
+"""What every object source returns: catalogue lines, resolved objects, and the source protocol."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+Progress = Callable[[int, int | None], None]
+"""progress(bytes_done, bytes_total or None) while a source downloads."""
+
+
+@dataclass(frozen=True)
+class ObjectEntry:
+    """One catalogue line, so a build can list what exists before fetching anything."""
+
+    object_id: str
+    available: bool
+    mass: float | None
+    reason: str | None = None
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A resolved object: a local mesh file plus where it came from (JSON-able provenance)."""
+
+    object_id: str
+    mesh_path: Path
+    mass: float | None
+    provenance: dict
+
+
+@runtime_checkable
+class ObjectSource(Protocol):
+    """A catalogue of objects that can be turned into local mesh files one at a time."""
+
+    name: str
+
+    def entries(self) -> list[ObjectEntry]:
+        """The full catalogue, sorted by object id."""
+        ...
+
+    def fetch(self, object_id: str, progress: Progress | None = None) -> ObjectSpec:
+        """Make the object's mesh available locally; raises SourceError naming the object."""
+        ...
+
+
+def default_cache_dir() -> Path:
+    """`$GOMP_DATA_CACHE`, else `~/.cache/gomp-data`: downloads survive across builds."""
+    env = os.environ.get("GOMP_DATA_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "gomp-data"
