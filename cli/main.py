@@ -1,13 +1,148 @@
-"""The `gomp-data` command."""
+"""The `gomp-data` command. Exit codes: 0 every object built, 1 some failed (the rest are
+complete and valid), 2 a usage or configuration error (nothing was built)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
 
 import typer
+from rich.console import Console
+from rich.progress import BarColumn, DownloadColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
 
-app = typer.Typer(help="Build graspable sets from object meshes.", no_args_is_help=True)
+from gomp_data import __version__
+from gomp_data.errors import ConfigError, GompDataError
+
+app = typer.Typer(help="Build graspable sets from object meshes.", no_args_is_help=True, add_completion=False)
+objects_app = typer.Typer(help="Object catalogues.", no_args_is_help=True)
+app.add_typer(objects_app, name="objects")
+console = Console()
+err_console = Console(stderr=True)
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def _fail_usage(message: str) -> None:
+    err_console.print(f"[bold red]error:[/] {message}")
+    raise typer.Exit(EXIT_USAGE)
+
+
+def _split(text: Optional[str]) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()] if text else []
 
 
 @app.command()
 def version() -> None:
     """Print the package version."""
-    from gomp_data import __version__
-
     typer.echo(__version__)
+
+
+@objects_app.command("list")
+def objects_list(
+    objects: str = typer.Option("ycb", "--objects", help="ycb, primitives, or a folder of meshes."),
+    as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Print a source's catalogue, with the objects that cannot be fetched and why."""
+    from gomp_data.datasets import open_source
+
+    try:
+        entries = open_source(objects).entries()
+    except ConfigError as e:
+        _fail_usage(str(e))
+    if as_json:
+        typer.echo(json.dumps([vars(e) for e in entries], indent=2))
+        return
+    table = Table(title=f"{objects}: {sum(e.available for e in entries)} of {len(entries)} available")
+    for col in ("object", "mass (kg)", "status"):
+        table.add_column(col)
+    for e in entries:
+        table.add_row(e.object_id, "" if e.mass is None else f"{e.mass:.3f}", "available" if e.available else f"[yellow]{e.reason}")
+    console.print(table)
+
+
+@app.command()
+def build(
+    objects: str = typer.Option("primitives", "--objects", help="ycb, primitives, or a folder of meshes."),
+    out: Path = typer.Option(..., "--out", help="Output folder (created; reused builds resume)."),
+    only: Optional[str] = typer.Option(None, "--only", help="Comma-separated object ids."),
+    stages: str = typer.Option("assets", "--stages", help="Comma-separated stages (their requirements run too)."),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1, help="Worker processes (default: cores)."),
+    seed: int = typer.Option(0, "--seed", help="Build seed; every random choice derives from it."),
+    ycb_mirror: Optional[str] = typer.Option(None, "--ycb-mirror", help="YCB mirror: http(s)/file URL or folder."),
+    units: str = typer.Option("auto", "--units", help="Mesh units: auto (mm if larger than 3 m), m, cm, mm."),
+    density: float = typer.Option(500.0, "--density", min=1e-6, help="kg/m³ for objects without a known mass."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun stages that failed with the same inputs."),
+) -> None:
+    """Run the pipeline's stages for every object of a source."""
+    from gomp_data.datasets import open_source
+    from gomp_data.pipelines.executors import LocalExecutor
+    from gomp_data.pipelines.runner import BuildConfig, build as run_build, resolve_stages
+    from gomp_data.pipelines.stages import default_params
+
+    if units not in ("auto", "m", "cm", "mm"):
+        _fail_usage(f"--units {units!r}: expected auto, m, cm or mm")
+    try:
+        source = open_source(objects, ycb_mirror=ycb_mirror)
+        params = default_params()
+        params["assets"].update(units=units, density=density)
+        config = BuildConfig(out=out, stages=resolve_stages(_split(stages)), params=params, seed=seed, retry_failed=retry_failed)
+        with _BuildProgress() as progress:
+            outcomes = run_build(source, config, LocalExecutor(workers), only=_split(only) or None, on_event=progress.event)
+    except GompDataError as e:  # configuration problems and a held build lock
+        _fail_usage(str(e))
+    _print_summary(outcomes, config.stages)
+    raise typer.Exit(EXIT_OK if all(o.ok for o in outcomes) else EXIT_FAILED)
+
+
+class _BuildProgress:
+    """Rich progress for a build: one bar for objects, one transient bar per download."""
+
+    def __init__(self) -> None:
+        self.progress = Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=err_console
+        )
+        self.downloads = Progress(TextColumn("  {task.description}"), BarColumn(), DownloadColumn(), console=err_console, transient=True)
+        self._objects = None
+        self._download_tasks: dict[str, int] = {}
+
+    def __enter__(self) -> "_BuildProgress":
+        self.progress.start()
+        self.downloads.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.downloads.stop()
+        self.progress.stop()
+
+    def event(self, kind: str, **data) -> None:
+        if kind == "start":
+            self._objects = self.progress.add_task("objects", total=data["total"])
+            for entry in data["unavailable"]:
+                err_console.print(f"[yellow]unavailable[/] {entry.object_id}: {entry.reason}")
+        elif kind == "download":
+            task = self._download_tasks.get(data["object_id"])
+            if task is None:
+                task = self._download_tasks[data["object_id"]] = self.downloads.add_task(data["object_id"], total=data["total"])
+            self.downloads.update(task, completed=data["done"], total=data["total"])
+        elif kind == "object":
+            outcome = data["outcome"]
+            if outcome.object_id in self._download_tasks:
+                self.downloads.remove_task(self._download_tasks.pop(outcome.object_id))
+            self.progress.advance(self._objects)
+            if not outcome.ok:
+                failed = next(s for s in outcome.stages if s.status == "failed")
+                err_console.print(f"[red]failed[/] {outcome.object_id} in {failed.stage}: {failed.error['message']}")
+
+
+def _print_summary(outcomes, stages: tuple[str, ...]) -> None:
+    table = Table(title=f"{sum(o.ok for o in outcomes)} of {len(outcomes)} objects built")
+    for col in ("object", "stages done", "time (s)", "error"):
+        table.add_column(col)
+    for o in outcomes:
+        done = [s.stage + (" (cached)" if s.status == "cached" else "") for s in o.stages if s.status in ("done", "cached")]
+        failed = next((s for s in o.stages if s.status == "failed"), None)
+        error = f"[red]{failed.stage}: {failed.error['type']}: {failed.error['message']}" if failed else ""
+        table.add_row(o.object_id, ", ".join(done) or "-", f"{o.seconds:.1f}", error)
+    console.print(table)

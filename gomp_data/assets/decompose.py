@@ -1,0 +1,203 @@
+"""Convex decomposition under a hull budget, as few hulls as the fidelity target allows.
+
+CoACD does the cutting; its own hull merging and hull decimation are switched off because they
+dominate its run time on hollow objects (an O(n²) merge with a concavity evaluation per pair).
+Instead, hulls are merged greedily by the empty volume a merge adds (cheap with qhull), and each
+hull is then reduced to the vertex budget by incremental farthest-point hull construction.
+Concavity thresholds are tried coarse to fine; the first result that meets the fidelity target
+wins, otherwise the closest one is kept and reported as missing the target.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from dataclasses import dataclass, field
+
+import coacd
+import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull, QhullError
+
+from gomp_data.assets import fidelity as fid
+from gomp_data.assets.repair import manifold_to_trimesh, trimesh_to_manifold
+from gomp_data.errors import DecompositionError
+
+coacd.set_log_level("error")
+
+
+@dataclass(frozen=True)
+class DecompositionParams:
+    """Defaults measured on the YCB set (BENCHMARKS.md): fast for solids, bounded for shells."""
+
+    thresholds: tuple[float, ...] = (0.05, 0.03)
+    max_hulls: int = 64
+    max_hull_vertices: int = 64
+    simplify_tolerance: float = 5e-4
+    """manifold3d simplification before CoACD, in metres; keeps the input watertight."""
+    merge_volume_fraction: float = 0.03
+    """Below the hull budget, keep merging while the added empty volume stays under this fraction
+    of the mesh volume in total: fewer hulls for a few percent of volume."""
+    mcts_iterations: int = 40
+    mcts_nodes: int = 10
+    mcts_depth: int = 2
+    resolution: int = 1000
+    target: fid.FidelityTarget = field(default_factory=fid.FidelityTarget)
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "target"}
+        d["thresholds"] = list(self.thresholds)
+        d["target"] = vars(self.target)
+        return d
+
+
+@dataclass
+class Decomposition:
+    hulls: list[trimesh.Trimesh]
+    fidelity: fid.Fidelity
+    threshold: float
+    meets_target: bool
+    attempts: list[dict]
+
+
+def _volume(points: np.ndarray) -> float:
+    try:
+        return float(ConvexHull(points).volume)
+    except QhullError:
+        return 0.0
+
+
+def _aabb_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest axis gap between two bounding boxes (negative when they overlap)."""
+    return float(np.max(np.maximum(a[0] - b[1], b[0] - a[1])))
+
+
+def merge_hulls(parts: list[np.ndarray], max_hulls: int, free_volume: float, touch: float = 2e-3) -> list[np.ndarray]:
+    """Greedily merge the pair of touching hulls whose merged hull adds the least empty volume.
+
+    Merging continues while there are more than `max_hulls`, or while the empty volume added by
+    merges under the budget stays below `free_volume` in total. Only pairs whose bounding boxes come within `touch` are candidates,
+    falling back to all pairs if that leaves nothing to merge while over budget.
+    """
+    points = {i: p for i, p in enumerate(parts)}
+    volume = {i: _volume(p) for i, p in points.items()}
+    box = {i: np.array([p.min(0), p.max(0)]) for i, p in points.items()}
+    heap: list[tuple[float, int, int]] = []
+
+    def push(i: int, j: int) -> None:
+        cost = _volume(np.vstack([points[i], points[j]])) - volume[i] - volume[j]
+        heapq.heappush(heap, (cost, i, j))
+
+    def push_neighbours(i: int, any_gap: bool) -> None:
+        for j in points:
+            if j != i and (any_gap or _aabb_gap(box[i], box[j]) <= touch):
+                push(min(i, j), max(i, j))
+
+    for i in list(points):
+        push_neighbours(i, any_gap=False)
+    next_id = len(parts)
+    while len(points) > 1:
+        while heap and (heap[0][1] not in points or heap[0][2] not in points):
+            heapq.heappop(heap)
+        if not heap:
+            if len(points) <= max_hulls:
+                break
+            for i in list(points):
+                push_neighbours(i, any_gap=True)
+            continue
+        cost, i, j = heap[0]
+        if len(points) <= max_hulls:
+            if cost > free_volume:
+                break
+            free_volume -= max(cost, 0.0)
+        heapq.heappop(heap)
+        merged = np.vstack([points.pop(i), points.pop(j)])
+        merged = merged[ConvexHull(merged).vertices]
+        for k in (i, j):
+            volume.pop(k)
+            box.pop(k)
+        points[next_id], volume[next_id] = merged, _volume(merged)
+        box[next_id] = np.array([merged.min(0), merged.max(0)])
+        push_neighbours(next_id, any_gap=False)
+        next_id += 1
+    return list(points.values())
+
+
+def limit_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
+    """At most `max_vertices` hull vertices, chosen by adding the point farthest outside the current hull.
+
+    This is quickhull stopped early: every step removes the largest remaining deviation, so the
+    reduced hull lies inside the original and hugs it as closely as the budget allows.
+    """
+    hull = ConvexHull(points)
+    points = points[hull.vertices]
+    if len(points) <= max_vertices:
+        return points
+    chosen = list(_initial_simplex(points))
+    while len(chosen) < max_vertices:
+        sub = ConvexHull(points[chosen])
+        outside = (points @ sub.equations[:, :3].T + sub.equations[:, 3]).max(axis=1)
+        outside[chosen] = -np.inf
+        best = int(np.argmax(outside))
+        if outside[best] <= 1e-9:
+            break
+        chosen.append(best)
+    return points[chosen]
+
+
+def _initial_simplex(points: np.ndarray) -> list[int]:
+    """Four well-spread points: the extremes along the longest axis, then farthest from line and plane."""
+    axis = np.argmax(np.ptp(points, axis=0))
+    a, b = int(np.argmin(points[:, axis])), int(np.argmax(points[:, axis]))
+    ab = points[b] - points[a]
+    line = np.linalg.norm(np.cross(points - points[a], ab), axis=1)
+    c = int(np.argmax(line))
+    normal = np.cross(ab, points[c] - points[a])
+    d = int(np.argmax(np.abs((points - points[a]) @ normal)))
+    return [a, b, c, d]
+
+
+def _coacd_parts(mesh: trimesh.Trimesh, threshold: float, params: DecompositionParams, seed: int) -> list[np.ndarray]:
+    result = coacd.run_coacd(
+        coacd.Mesh(mesh.vertices, mesh.faces),
+        threshold=threshold,
+        max_convex_hull=-1,
+        preprocess_mode="off",
+        resolution=params.resolution,
+        mcts_nodes=params.mcts_nodes,
+        mcts_iterations=params.mcts_iterations,
+        mcts_max_depth=params.mcts_depth,
+        merge=False,
+        decimate=False,
+        seed=seed,
+    )
+    return [np.asarray(v, dtype=np.float64) for v, _ in result if len(v) >= 4]
+
+
+def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = DecompositionParams(), seed: int = 0) -> Decomposition:
+    """Hulls for a watertight mesh centred anywhere; deterministic for a given seed."""
+    simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(params.simplify_tolerance))
+    free_volume = params.merge_volume_fraction * float(mesh.volume)
+    attempts, best = [], None
+    for threshold in params.thresholds:
+        start = time.perf_counter()
+        parts = _coacd_parts(simplified, threshold, params, seed)
+        if not parts:
+            continue
+        parts = merge_hulls(parts, params.max_hulls, free_volume)
+        hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
+        quality = fid.measure(mesh, hulls, seed=seed)
+        ok = quality.meets(params.target)
+        attempts.append(
+            {"threshold": threshold, "hulls": len(hulls), "seconds": time.perf_counter() - start, "meets_target": ok}
+            | quality.to_dict()
+        )
+        candidate = Decomposition(hulls, quality, threshold, ok, attempts)
+        if best is None or quality.excess(params.target) < best.fidelity.excess(params.target):
+            best = candidate
+        if ok:
+            break
+    if best is None:
+        raise DecompositionError("CoACD returned no hull with volume at any threshold")
+    best.attempts = attempts
+    return best

@@ -1,0 +1,91 @@
+"""How well a set of convex hulls stands in for a mesh as collision geometry.
+
+Two numbers, both measured against the repaired full-resolution mesh: the volume of the union
+of hulls over the mesh volume, and the distance from the union's outer surface to the mesh
+surface (95th percentile). The outer surface is sampled as points on a hull that lie inside no
+other hull; `inside_tolerance` treats points within that distance of another hull as inside, so
+the touching cut faces between neighbouring hulls do not count as outer surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import manifold3d
+import numpy as np
+import trimesh
+
+
+@dataclass(frozen=True)
+class FidelityTarget:
+    volume_ratio_min: float = 0.95
+    volume_ratio_max: float = 1.25
+    surface_p95_max: float = 0.005
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    volume_ratio: float
+    surface_p95: float
+    surface_max: float
+    samples: int
+
+    def meets(self, target: FidelityTarget) -> bool:
+        return (
+            target.volume_ratio_min <= self.volume_ratio <= target.volume_ratio_max
+            and self.surface_p95 <= target.surface_p95_max
+        )
+
+    def excess(self, target: FidelityTarget) -> float:
+        """How far outside the target, in units of the target's own tolerances (0 when met)."""
+        over = (self.volume_ratio - 1.0) / (target.volume_ratio_max - 1.0)
+        under = (1.0 - self.volume_ratio) / (1.0 - target.volume_ratio_min)
+        dist = self.surface_p95 / target.surface_p95_max
+        return max(over, under, dist, 1.0) - 1.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def hull_planes(hull: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals n and offsets c with n·x + c <= 0 inside the hull."""
+    normals = hull.face_normals
+    return normals, -np.einsum("ij,ij->i", normals, hull.triangles[:, 0])
+
+
+def union_volume(hulls: list[trimesh.Trimesh]) -> float:
+    """Exact volume of the union of convex hulls (overlaps counted once), via manifold3d."""
+    solids = [manifold3d.Manifold.hull_points(np.asarray(h.vertices, dtype=np.float64)) for h in hulls]
+    return float(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).volume())
+
+
+def outer_surface_samples(
+    hulls: list[trimesh.Trimesh], count: int, seed: int, inside_tolerance: float = 1e-3
+) -> np.ndarray:
+    """Points on the union's outer surface, spread over hulls in proportion to their area."""
+    areas = np.array([h.area for h in hulls])
+    planes = [hull_planes(h) for h in hulls]
+    kept = []
+    for i, hull in enumerate(hulls):
+        k = max(16, int(round(count * areas[i] / areas.sum())))
+        points, _ = trimesh.sample.sample_surface(hull, k, seed=seed + i)
+        inside = np.zeros(len(points), dtype=bool)
+        for j, (normals, offsets) in enumerate(planes):
+            if j != i:
+                inside |= (points @ normals.T + offsets < inside_tolerance).all(axis=1)
+        kept.append(points[~inside])
+    return np.concatenate(kept)
+
+
+def measure(
+    mesh: trimesh.Trimesh, hulls: list[trimesh.Trimesh], samples: int = 4000, seed: int = 0
+) -> Fidelity:
+    """Volume ratio and outer-surface distance of `hulls` against the watertight `mesh`."""
+    points = outer_surface_samples(hulls, samples, seed)
+    _, distance, _ = trimesh.proximity.closest_point(mesh, points)
+    return Fidelity(
+        volume_ratio=union_volume(hulls) / float(mesh.volume),
+        surface_p95=float(np.percentile(distance, 95)),
+        surface_max=float(distance.max()),
+        samples=int(len(points)),
+    )
