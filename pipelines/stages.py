@@ -23,7 +23,7 @@ def asset_params(params: dict) -> AssetParams:
 
 
 def _run_assets(ctx: StageContext) -> dict:
-    meta = build_assets(
+    meta, timings = build_assets(
         ctx.spec.mesh_path,
         ctx.out_dir,
         object_id=ctx.spec.object_id,
@@ -37,6 +37,7 @@ def _run_assets(ctx: StageContext) -> dict:
         "hull_count": meta["hull_count"],
         "fidelity": meta["fidelity"],
         "warnings": meta["warnings"],
+        "timings": timings,
     }
 
 

@@ -28,8 +28,6 @@ from gomp_data.datasets import (
 from gomp_data.errors import ConfigError, SourceError
 from gomp_data.files import sha256_file
 
-# In CI the repository is cloned next to shared/, exactly as /work/main sits next to /work/shared.
-SHARED_YCB = Path(__file__).resolve().parents[2] / "shared" / "ycb"
 SMALL = "009_gelatin_box"
 OTHER = "040_large_marker"
 NO_SCAN = (
@@ -37,13 +35,6 @@ NO_SCAN = (
     | {f"072-{c}_toy_airplane" for c in "fghijk"}
     | {f"073-{c}_lego_duplo" for c in "hijklm"}
 )
-
-
-@pytest.fixture(scope="session")
-def mirror() -> Path:
-    if not (SHARED_YCB / "google").is_dir():
-        pytest.fail(f"YCB test mirror missing: expected {SHARED_YCB} (shared/ beside the repository checkout)")
-    return SHARED_YCB
 
 
 def archive_of(mirror: Path, object_id: str) -> Path:

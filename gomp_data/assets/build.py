@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,16 +62,23 @@ def build_assets(
     provenance: dict,
     params: AssetParams = AssetParams(),
     seed: int = 0,
-) -> dict:
-    """Write every asset of one object into `out_dir` and return its meta.json content."""
+) -> tuple[dict, dict]:
+    """Write every asset of one object into `out_dir`; return meta.json's content and the
+    seconds spent per step (kept out of meta.json, which must not change between runs)."""
     out_dir = Path(out_dir)
+    clock = time.perf_counter()
     raw = load_mesh(mesh_path)
     mesh, report = repair(raw, units=params.units, sliver_faces=params.sliver_faces)
     com_in_source = np.asarray(mesh.center_mass, dtype=np.float64)
     mesh.apply_translation(-com_in_source)
     mass, mass_origin, inertia = mass_properties(mesh, mass, params.density)
+    timings = {"repair": time.perf_counter() - clock}
 
+    clock = time.perf_counter()
     decomposition = decompose(mesh, params.decomposition, seed=seed)
+    timings["decompose"] = time.perf_counter() - clock
+    timings["decompose_attempts"] = decomposition.seconds
+    clock = time.perf_counter()
     hull_files = [f"hulls/hull_{i:03d}.obj" for i in range(len(decomposition.hulls))]
     _export_obj(mesh, out_dir / "mesh.obj")
     for name, hull in zip(hull_files, decomposition.hulls):
@@ -112,4 +120,5 @@ def build_assets(
         + ([] if decomposition.meets_target else ["collision hulls miss the fidelity target (see fidelity)"]),
     }
     atomic_write_json(out_dir / "meta.json", meta)
-    return meta
+    timings["write"] = time.perf_counter() - clock
+    return meta, timings

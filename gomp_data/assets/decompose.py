@@ -58,6 +58,9 @@ class Decomposition:
     threshold: float
     meets_target: bool
     attempts: list[dict]
+    """Per threshold tried: hull count and fidelity (deterministic, goes into meta.json)."""
+    seconds: list[float]
+    """Wall time per attempt (not deterministic, so kept apart from `attempts`)."""
 
 
 def _volume(points: np.ndarray) -> float:
@@ -124,10 +127,11 @@ def merge_hulls(parts: list[np.ndarray], max_hulls: int, free_volume: float, tou
 
 
 def limit_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
-    """At most `max_vertices` hull vertices, chosen by adding the point farthest outside the current hull.
+    """At most `max_vertices` hull vertices that keep the hull's volume.
 
-    This is quickhull stopped early: every step removes the largest remaining deviation, so the
-    reduced hull lies inside the original and hugs it as closely as the budget allows.
+    Vertices are chosen as quickhull stopped early (add the point farthest outside the current
+    hull, so every step removes the largest deviation); the inscribed result is then scaled
+    about its centroid to the original volume, since an inscribed 64-vertex sphere loses 9%.
     """
     hull = ConvexHull(points)
     points = points[hull.vertices]
@@ -142,7 +146,10 @@ def limit_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
         if outside[best] <= 1e-9:
             break
         chosen.append(best)
-    return points[chosen]
+    reduced = points[chosen]
+    centroid = reduced.mean(axis=0)
+    scale = (hull.volume / ConvexHull(reduced).volume) ** (1.0 / 3.0)
+    return centroid + (reduced - centroid) * scale
 
 
 def _initial_simplex(points: np.ndarray) -> list[int]:
@@ -178,7 +185,7 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
     """Hulls for a watertight mesh centred anywhere; deterministic for a given seed."""
     simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(params.simplify_tolerance))
     free_volume = params.merge_volume_fraction * float(mesh.volume)
-    attempts, best = [], None
+    attempts, seconds, best = [], [], None
     for threshold in params.thresholds:
         start = time.perf_counter()
         parts = _coacd_parts(simplified, threshold, params, seed)
@@ -188,16 +195,14 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
         quality = fid.measure(mesh, hulls, seed=seed)
         ok = quality.meets(params.target)
-        attempts.append(
-            {"threshold": threshold, "hulls": len(hulls), "seconds": time.perf_counter() - start, "meets_target": ok}
-            | quality.to_dict()
-        )
-        candidate = Decomposition(hulls, quality, threshold, ok, attempts)
+        attempts.append({"threshold": threshold, "hulls": len(hulls), "meets_target": ok} | quality.to_dict())
+        seconds.append(time.perf_counter() - start)
+        candidate = Decomposition(hulls, quality, threshold, ok, attempts, seconds)
         if best is None or quality.excess(params.target) < best.fidelity.excess(params.target):
             best = candidate
         if ok:
             break
     if best is None:
         raise DecompositionError("CoACD returned no hull with volume at any threshold")
-    best.attempts = attempts
+    best.attempts, best.seconds = attempts, seconds
     return best

@@ -118,6 +118,7 @@ def write_usd(
             raise OSError(f"USD could not write {tmp}")
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

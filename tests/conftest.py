@@ -1,0 +1,33 @@
+"""Shared fixtures: the YCB mirror beside the checkout, and small real meshes."""
+
+from __future__ import annotations
+
+import tarfile
+from pathlib import Path
+
+import pytest
+
+# In CI the repository is cloned next to shared/, exactly as /work/main sits next to /work/shared.
+SHARED_YCB = Path(__file__).resolve().parents[2] / "shared" / "ycb"
+
+
+@pytest.fixture(scope="session")
+def mirror() -> Path:
+    if not (SHARED_YCB / "google").is_dir():
+        pytest.fail(f"YCB test mirror missing: expected {SHARED_YCB} (shared/ beside the repository checkout)")
+    return SHARED_YCB
+
+
+@pytest.fixture(scope="session")
+def ycb_mesh(mirror, tmp_path_factory):
+    """Extract one YCB scan (official archive layout) and return the path of its textured.obj."""
+    root = tmp_path_factory.mktemp("ycb_meshes")
+
+    def extract(object_id: str) -> Path:
+        target = root / object_id / "google_16k" / "textured.obj"
+        if not target.exists():
+            with tarfile.open(mirror / "google" / f"{object_id}_google_16k.tgz") as tar:
+                tar.extractall(root, filter="data")
+        return target
+
+    return extract

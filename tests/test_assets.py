@@ -1,0 +1,162 @@
+"""The assets stage on real meshes: repair of bad inputs, mass properties, hull fidelity, MJCF/USD."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+from pxr import Usd, UsdPhysics
+
+from gomp_data.assets.build import AssetParams, build_assets
+from gomp_data.assets.decompose import limit_vertices, merge_hulls
+from gomp_data.assets.fidelity import FidelityTarget, measure
+from gomp_data.assets.repair import load_mesh, repair
+from gomp_data.errors import MeshError
+
+
+def write(tmp_path, name, data: bytes):
+    path = tmp_path / name
+    path.write_bytes(data)
+    return path
+
+
+@pytest.mark.parametrize(
+    "name,data,message",
+    [
+        ("empty.obj", b"", "empty"),
+        ("garbage.stl", bytes(range(256)) * 7, "could not parse|no triangles"),
+        ("nothing.obj", b"# only a comment\n", "no triangles|could not parse"),
+    ],
+)
+def test_unreadable_files_are_named(tmp_path, name, data, message):
+    with pytest.raises(MeshError, match=message):
+        load_mesh(write(tmp_path, name, data))
+
+
+def test_nan_vertices_are_rejected(tmp_path):
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    box.vertices[3] = np.nan
+    path = tmp_path / "nan.obj"
+    path.write_text(trimesh.exchange.obj.export_obj(box))
+    with pytest.raises(MeshError, match="NaN or infinite"):
+        repair(load_mesh(path))
+
+
+def test_flat_mesh_is_rejected():
+    flat = trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]])
+    with pytest.raises(MeshError, match="flat"):
+        repair(flat)
+
+
+def test_open_shell_is_named():
+    cup = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    cup.update_faces(cup.triangles_center[:, 2] < 0.03)  # cut the cap off: a hole fill_holes cannot close
+    with pytest.raises(MeshError, match="open"):
+        repair(cup)
+
+
+def test_millimetre_mesh_is_rescaled_with_a_warning():
+    box = trimesh.creation.box((60.0, 120.0, 50.0))  # mm
+    mesh, report = repair(box)
+    assert report.units_scale == 0.001
+    assert "millimetres" in report.warnings[0]
+    np.testing.assert_allclose(mesh.extents, [0.06, 0.12, 0.05], rtol=1e-6)
+    mesh_m, report_m = repair(box, units="mm")
+    assert report_m.units_scale == 0.001 and not report_m.warnings
+
+
+def test_triangle_soup_and_overlapping_parts_become_one_solid():
+    """STL-like duplicated vertices are merged; two interpenetrating boxes are united."""
+    a = trimesh.creation.box((0.1, 0.04, 0.04))
+    b = trimesh.creation.box((0.04, 0.1, 0.04))
+    soup = trimesh.util.concatenate([a, b])
+    soup = trimesh.Trimesh(soup.triangles.reshape(-1, 3), np.arange(len(soup.faces) * 3).reshape(-1, 3), process=False)
+    mesh, _ = repair(soup)
+    assert mesh.is_watertight
+    assert mesh.volume == pytest.approx(2 * 0.1 * 0.04 * 0.04 - 0.04**3, rel=1e-5)
+
+
+def test_ycb_slivers_are_dropped(ycb_mesh):
+    """025_mug ships with detached two-triangle slivers (see shared/ycb/README.md)."""
+    raw = load_mesh(ycb_mesh("025_mug"))
+    mesh, report = repair(raw)
+    assert mesh.is_watertight and report.dropped_components >= 1
+    assert len(mesh.split(only_watertight=False)) == 1
+
+
+def test_merge_respects_budget_and_limit_vertices_keeps_volume():
+    rng = np.random.default_rng(0)
+    parts = [rng.normal(size=(40, 3)) * 0.01 + [0.03 * i, 0, 0] for i in range(10)]
+    merged = merge_hulls(parts, max_hulls=4, free_volume=0.0)
+    assert len(merged) == 4
+    assert sum(len(p) for p in parts) >= sum(len(m) for m in merged)
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    reduced = limit_vertices(sphere.vertices, 64)
+    hull = trimesh.convex.convex_hull(reduced)
+    assert len(reduced) == 64
+    assert hull.volume == pytest.approx(sphere.convex_hull.volume, rel=1e-9)
+    assert np.abs(np.linalg.norm(reduced, axis=1) - 0.05).max() < 0.003
+
+
+def test_fidelity_of_an_exact_and_a_bloated_decomposition():
+    box = trimesh.creation.box((0.1, 0.06, 0.04))
+    halves = [trimesh.creation.box((0.05, 0.06, 0.04)).apply_translation([s * 0.025, 0, 0]) for s in (-1, 1)]
+    exact = measure(box, halves)
+    assert exact.volume_ratio == pytest.approx(1.0, abs=1e-6)
+    assert exact.surface_p95 < 1e-6
+    assert exact.meets(FidelityTarget())
+    bloated = measure(box, [trimesh.creation.box((0.12, 0.08, 0.06))])
+    assert bloated.volume_ratio > 1.25 and bloated.surface_p95 > 0.005
+    assert not bloated.meets(FidelityTarget())
+
+
+@pytest.fixture(scope="module")
+def mug_assets(ycb_mesh, tmp_path_factory):
+    out = tmp_path_factory.mktemp("mug_assets")
+    meta, _ = build_assets(ycb_mesh("025_mug"), out, object_id="025_mug", mass=0.118, provenance={"source": "test"}, seed=3)
+    return out, meta
+
+
+def test_mug_assets_meet_budget_and_fidelity(mug_assets):
+    out, meta = mug_assets
+    assert 1 <= meta["hull_count"] <= 64 and meta["hull_max_vertices"] <= 64
+    assert meta["fidelity"]["meets_target"], meta["decomposition"]
+    hulls = [trimesh.load(out / f, force="mesh") for f in meta["hull_files"]]
+    assert all(len(h.vertices) <= 64 for h in hulls)
+    assert json.loads((out / "meta.json").read_text()) == meta
+    assert set(meta) >= {"mass", "com", "inertia", "volume", "bbox_min", "bbox_max", "keypoints", "hull_count",
+                         "mesh_sha256", "units_scale", "source"}
+
+
+def test_mug_mjcf_mass_and_inertia_match_the_mesh(mug_assets):
+    out, meta = mug_assets
+    model = mujoco.MjModel.from_xml_path(str(out / "object.xml"))
+    assert model.body_mass[1] == pytest.approx(meta["mass"], rel=1e-2)
+    mesh = trimesh.load(out / "mesh.obj", force="mesh")
+    expected = np.sort(np.linalg.eigvalsh(mesh.moment_inertia * meta["mass"] / mesh.volume))
+    np.testing.assert_allclose(np.sort(model.body_inertia[1]), expected, rtol=0.05)
+    np.testing.assert_allclose(mesh.center_mass, 0.0, atol=1e-6)
+
+
+def test_mug_usd_has_the_physics_schemas(mug_assets):
+    out, meta = mug_assets
+    stage = Usd.Stage.Open(str(out / "object.usd"))
+    root = stage.GetDefaultPrim()
+    assert root.HasAPI(UsdPhysics.RigidBodyAPI) and root.HasAPI(UsdPhysics.MassAPI)
+    assert UsdPhysics.MassAPI(root).GetMassAttr().Get() == pytest.approx(meta["mass"], rel=1e-6)
+    hulls = [p for p in stage.Traverse() if p.HasAPI(UsdPhysics.CollisionAPI)]
+    assert len(hulls) == meta["hull_count"]
+    assert all(UsdPhysics.MeshCollisionAPI(p).GetApproximationAttr().Get() == "convexHull" for p in hulls)
+
+
+def test_density_gives_the_mass_when_unknown(tmp_path):
+    box = trimesh.creation.box((0.1, 0.05, 0.02))
+    path = tmp_path / "brick.stl"
+    box.export(path)
+    meta, _ = build_assets(path, tmp_path / "out", object_id="brick", mass=None, provenance={}, params=AssetParams(density=800.0))
+    assert meta["mass"] == pytest.approx(800.0 * 0.1 * 0.05 * 0.02, rel=1e-6)
+    assert meta["mass_source"] == "density"
+    np.testing.assert_allclose(np.array(meta["keypoints"]).max(0), [0.05, 0.025, 0.01], atol=1e-9)

@@ -1,0 +1,35 @@
+"""The wheel installs under the gomp_data namespace only and its console scripts run."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_wheel_installs_without_shadowing_top_level_names(tmp_path):
+    subprocess.run([sys.executable, "-m", "build", "--wheel", "--outdir", str(tmp_path / "dist"), str(ROOT)],
+                   check=True, capture_output=True)
+    wheel = next((tmp_path / "dist").glob("gomp_data-*.whl"))
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(target), str(wheel)],
+                   check=True, capture_output=True)
+    assert {"gomp_data", "gomp"} <= {p.name for p in target.iterdir()}
+    assert not {"datasets", "cli", "pipelines"} & {p.name for p in target.iterdir()}
+    assert (target / "gomp_data" / "datasets" / "ycb_catalogue.tsv").is_file()
+    # The base interpreter with PYTHONPATH reads no .pth files, so the editable install cannot
+    # stand in for the wheel: dependencies come from the venv, gomp_data from the wheel.
+    deps = sysconfig.get_paths()["purelib"]
+    env = os.environ | {"PYTHONPATH": f"{target}{os.pathsep}{deps}"}
+    base = Path(sys._base_executable)
+    for script in ("gomp-data", "gomp"):
+        result = subprocess.run([str(base), str(target / "bin" / script), "--help"], env=env, capture_output=True, text=True, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+        assert "Usage" in result.stdout
+    where = subprocess.run([str(base), "-c", "import gomp_data.datasets as d; print(d.__file__)"], env=env, cwd=tmp_path,
+                           capture_output=True, text=True, check=True)
+    assert where.stdout.startswith(str(target))
