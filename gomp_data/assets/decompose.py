@@ -4,8 +4,9 @@ CoACD does the cutting; its own hull merging and hull decimation are switched of
 dominate its run time on hollow objects (an O(n²) merge with a concavity evaluation per pair).
 Instead, hulls are merged greedily by the empty volume a merge adds (cheap with qhull), and each
 hull is then reduced to the vertex budget by incremental farthest-point hull construction.
-Concavity thresholds are tried coarse to fine; the first result that meets the fidelity target
-wins, otherwise the closest one is kept and reported as missing the target.
+The single convex hull is tried first (most scanned objects are nearly convex and CoACD would
+spend seconds confirming it); then concavity thresholds coarse to fine. The first result that
+meets the fidelity target wins, otherwise the closest one is kept and reported as missing it.
 """
 
 from __future__ import annotations
@@ -55,7 +56,8 @@ class DecompositionParams:
 class Decomposition:
     hulls: list[trimesh.Trimesh]
     fidelity: fid.Fidelity
-    threshold: float
+    threshold: float | None
+    """CoACD concavity threshold of the kept result; None when it is the single convex hull."""
     meets_target: bool
     attempts: list[dict]
     """Per threshold tried: hull count and fidelity (deterministic, goes into meta.json)."""
@@ -186,12 +188,15 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
     simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(params.simplify_tolerance))
     free_volume = params.merge_volume_fraction * float(mesh.volume)
     attempts, seconds, best = [], [], None
-    for threshold in params.thresholds:
+    for threshold in (None, *params.thresholds):
         start = time.perf_counter()
-        parts = _coacd_parts(simplified, threshold, params, seed)
+        if threshold is None:
+            parts = [np.asarray(mesh.vertices)]
+        else:
+            parts = _coacd_parts(simplified, threshold, params, seed)
+            parts = merge_hulls(parts, params.max_hulls, free_volume) if parts else parts
         if not parts:
             continue
-        parts = merge_hulls(parts, params.max_hulls, free_volume)
         hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
         quality = fid.measure(mesh, hulls, seed=seed)
         ok = quality.meets(params.target)
