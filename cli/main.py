@@ -121,6 +121,9 @@ class _BuildProgress:
             self._objects = self.progress.add_task("objects", total=data["total"])
             for entry in data["unavailable"]:
                 err_console.print(f"[yellow]unavailable[/] {entry.object_id}: {entry.reason}")
+        elif kind == "unavailable":
+            self.progress.advance(self._objects)
+            err_console.print(f"[yellow]unavailable[/] {data['reason']}")
         elif kind == "download":
             task = self._download_tasks.get(data["object_id"])
             if task is None:

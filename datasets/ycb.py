@@ -30,7 +30,7 @@ from urllib.error import HTTPError
 from urllib.parse import urljoin, urlsplit
 from urllib.request import Request, url2pathname, urlopen
 
-from gomp_data.errors import ConfigError, SourceError
+from gomp_data.errors import ConfigError, ObjectUnavailable, SourceError
 from gomp_data.files import atomic_write_json, atomic_write_text, replace_dir, sha256_file
 
 from .base import ObjectEntry, ObjectSpec, Progress, default_cache_dir
@@ -195,6 +195,10 @@ class YcbSource:
             # Record first: a crash before the rename leaves a record without archive, which re-fetches.
             atomic_write_json(record_path, record)
             os.replace(tmp, archive)
+        except (FileNotFoundError, HTTPError) as e:
+            if isinstance(e, FileNotFoundError) or e.code == 404:
+                raise ObjectUnavailable(f"{object_id}: not on this mirror ({url})") from e
+            raise SourceError(f"{object_id}: download of {url} failed: {e}") from e
         except (OSError, http.client.HTTPException) as e:
             raise SourceError(f"{object_id}: download of {url} failed: {e}") from e
         finally:

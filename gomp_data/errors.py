@@ -9,6 +9,11 @@ class SourceError(GompDataError):
     """An object could not be obtained: unknown id, unreachable mirror, bad archive."""
 
 
+class ObjectUnavailable(SourceError):
+    """The catalogue lists the object but this server or mirror does not have it (404, no file):
+    reported as unavailable, not as a failed object."""
+
+
 class MeshError(GompDataError):
     """A mesh is unusable: empty, unparsable, non-finite, flat, not repairable."""
 

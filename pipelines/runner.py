@@ -19,7 +19,7 @@ from pathlib import Path
 
 from gomp_data import __version__
 from gomp_data.datasets import ObjectSource, ObjectSpec
-from gomp_data.errors import ConfigError, GompDataError, SourceError
+from gomp_data.errors import ConfigError, GompDataError, ObjectUnavailable, SourceError
 from gomp_data.files import atomic_write_json, canonical_json, replace_dir, sha256_bytes, sha256_file
 
 from .executors import Executor
@@ -224,7 +224,8 @@ def build(
     """Build every available object of `source` (or those in `only`) under the build lock.
 
     Objects are fetched in the driver (downloads report progress) and handed to the executor as
-    they arrive; an object whose fetch fails is recorded as failed in the `fetch` stage.
+    they arrive; an object whose fetch fails is recorded as failed in the `fetch` stage, one the
+    server or mirror does not have is reported as unavailable and is not a failure.
     """
     emit = on_event or (lambda *a, **k: None)
     entries = source.entries()
@@ -245,6 +246,8 @@ def build(
                     continue
                 try:
                     yield source.fetch(entry.object_id, progress=lambda done, total, i=entry.object_id: emit("download", object_id=i, done=done, total=total))
+                except ObjectUnavailable as e:
+                    emit("unavailable", object_id=entry.object_id, reason=str(e))
                 except SourceError as e:
                     failed = ObjectOutcome(entry.object_id, [StageOutcome("fetch", "failed", error=_error(e))])
                     outcomes.append(failed)

@@ -25,7 +25,7 @@ from gomp_data.datasets import (
     default_cache_dir,
     open_source,
 )
-from gomp_data.errors import ConfigError, SourceError
+from gomp_data.errors import ConfigError, ObjectUnavailable, SourceError
 from gomp_data.files import sha256_file
 
 SMALL = "009_gelatin_box"
@@ -122,7 +122,7 @@ def test_fetch_unavailable_or_unknown_raises(mirror: Path, tmp_path: Path) -> No
         source.fetch("001_chips_can")
     with pytest.raises(SourceError, match="999_nothing"):
         source.fetch("999_nothing")
-    with pytest.raises(SourceError, match="023_wine_glass.*No such file"):  # upstream only, not mirrored
+    with pytest.raises(ObjectUnavailable, match="023_wine_glass: not on this mirror"):  # upstream only, not mirrored
         source.fetch("023_wine_glass")
 
 
@@ -167,7 +167,7 @@ def test_fetch_over_http_resumes_a_dropped_connection(mirror: Path, tmp_path: Pa
 
 def test_http_not_found_is_not_retried(mirror: Path, tmp_path: Path, serve) -> None:
     url, server = serve(mirror)  # 023_wine_glass has a scan upstream but not in this mirror
-    with pytest.raises(SourceError, match="023_wine_glass.*404"):
+    with pytest.raises(ObjectUnavailable, match="023_wine_glass: not on this mirror"):
         fast(url, tmp_path).fetch("023_wine_glass")
     assert len(server.log) == 1
 
