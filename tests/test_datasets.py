@@ -139,7 +139,7 @@ def test_fetch_from_local_mirror(mirror: Path, tmp_path: Path, as_url: bool) -> 
     assert spec.mass == pytest.approx(0.097)
     assert spec.provenance == {
         "source": "ycb",
-        "url": archive_of(mirror, SMALL).as_uri(),
+        "url": archive_of(mirror.resolve(), SMALL).as_uri(),
         "archive_sha256": sha256_file(archive_of(mirror, SMALL)),
         "mesh": "google_16k/textured.obj",
     }
