@@ -3,23 +3,8 @@
 from __future__ import annotations
 
 from gomp_data.assets.build import AssetParams, build_assets
-from gomp_data.assets.decompose import DecompositionParams
 
 from .stage import Stage, StageContext
-
-
-def asset_params(params: dict) -> AssetParams:
-    """AssetParams from the JSON form the stage record keeps (so the key sees every field)."""
-    decomposition = dict(params.get("decomposition", {}))
-    if "thresholds" in decomposition:
-        decomposition["thresholds"] = tuple(decomposition["thresholds"])
-    decomposition.pop("target", None)
-    return AssetParams(
-        units=params.get("units", "auto"),
-        density=params.get("density", AssetParams.density),
-        sliver_faces=params.get("sliver_faces", AssetParams.sliver_faces),
-        decomposition=DecompositionParams(**decomposition),
-    )
 
 
 def _run_assets(ctx: StageContext) -> dict:
@@ -29,7 +14,7 @@ def _run_assets(ctx: StageContext) -> dict:
         object_id=ctx.spec.object_id,
         mass=ctx.spec.mass,
         provenance=ctx.spec.provenance,
-        params=asset_params(ctx.params),
+        params=AssetParams.from_dict(ctx.params),
         seed=ctx.seed,
     )
     return {

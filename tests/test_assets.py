@@ -152,6 +152,12 @@ def test_mug_usd_has_the_physics_schemas(mug_assets):
     assert all(UsdPhysics.MeshCollisionAPI(p).GetApproximationAttr().Get() == "convexHull" for p in hulls)
 
 
+def test_asset_params_round_trip_through_json():
+    params = AssetParams(density=321.0)
+    params = AssetParams.from_dict(json.loads(json.dumps(params.to_dict())))
+    assert params == AssetParams(density=321.0)
+
+
 def test_density_gives_the_mass_when_unknown(tmp_path):
     box = trimesh.creation.box((0.1, 0.05, 0.02))
     path = tmp_path / "brick.stl"

@@ -35,6 +35,12 @@ class AssetParams:
             "decomposition": self.decomposition.to_dict(),
         }
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "AssetParams":
+        """The inverse of `to_dict`: stage records keep parameters as JSON."""
+        d = dict(d)
+        return cls(decomposition=DecompositionParams.from_dict(d.pop("decomposition", {})), **d)
+
 
 def _export_obj(mesh: trimesh.Trimesh, path: Path) -> None:
     data = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_color=False, include_texture=False)

@@ -51,6 +51,15 @@ class DecompositionParams:
         d["target"] = vars(self.target)
         return d
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "DecompositionParams":
+        d = dict(d)
+        if "thresholds" in d:
+            d["thresholds"] = tuple(d["thresholds"])
+        if "target" in d:
+            d["target"] = fid.FidelityTarget(**d["target"])
+        return cls(**d)
+
 
 @dataclass
 class Decomposition:
