@@ -34,12 +34,14 @@ class DecompositionParams:
     thresholds: tuple[float, ...] = (0.05, 0.03)
     max_hulls: int = 64
     max_hull_vertices: int = 64
-    simplify_tolerance: float = 5e-4
-    """manifold3d simplification before CoACD, in metres; keeps the input watertight."""
+    simplify_tolerance: float = 1e-3
+    """Largest manifold3d simplification before CoACD, in metres; keeps the input watertight."""
+    simplify_wall_fraction: float = 0.25
+    """...and at most this fraction of the mean wall thickness 2V/A, so thin shells keep their walls."""
     merge_volume_fraction: float = 0.03
     """Below the hull budget, keep merging while the added empty volume stays under this fraction
     of the mesh volume in total: fewer hulls for a few percent of volume."""
-    mcts_iterations: int = 40
+    mcts_iterations: int = 20
     mcts_nodes: int = 10
     mcts_depth: int = 2
     resolution: int = 1000
@@ -189,13 +191,18 @@ def _coacd_parts(mesh: trimesh.Trimesh, threshold: float, params: DecompositionP
         decimate=False,
         seed=seed,
     )
-    return [np.asarray(v, dtype=np.float64) for v, _ in result if len(v) >= 4]
+    # Flat pieces (CoACD slices of thin walls) have no volume to collide with and break qhull.
+    parts = [np.asarray(v, dtype=np.float64) for v, _ in result if len(v) >= 4]
+    return [p for p in parts if _volume(p) > 1e-12]
 
 
 def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = DecompositionParams(), seed: int = 0) -> Decomposition:
     """Hulls for a watertight mesh centred anywhere; deterministic for a given seed."""
-    simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(params.simplify_tolerance))
+    wall = 2.0 * float(mesh.volume) / float(mesh.area)
+    tolerance = min(params.simplify_tolerance, params.simplify_wall_fraction * wall)
+    simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(tolerance))
     free_volume = params.merge_volume_fraction * float(mesh.volume)
+    distance = fid.SurfaceDistance(mesh, seed=seed)
     attempts, seconds, best = [], [], None
     for threshold in (None, *params.thresholds):
         start = time.perf_counter()
@@ -207,7 +214,7 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         if not parts:
             continue
         hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
-        quality = fid.measure(mesh, hulls, seed=seed)
+        quality = fid.measure(mesh, hulls, seed=seed, distance=distance)
         ok = quality.meets(params.target)
         attempts.append({"threshold": threshold, "hulls": len(hulls), "meets_target": ok} | quality.to_dict())
         seconds.append(time.perf_counter() - start)

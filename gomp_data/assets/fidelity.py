@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass
 import manifold3d
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 
 @dataclass(frozen=True)
@@ -77,15 +78,42 @@ def outer_surface_samples(
     return np.concatenate(kept)
 
 
+class SurfaceDistance:
+    """Unsigned distance to a mesh surface, built once per mesh and reused across attempts.
+
+    A k-d tree over dense surface samples gives an upper bound on each distance (at most about
+    one sample spacing too large); points whose bound exceeds `exact_above` get the exact
+    point-to-triangle distance, which is slow for far points, so few pay for it. The result
+    is exact where a target can be missed and a slight overestimate below.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, samples: int = 60000, seed: int = 0, exact_above: float = 1e-3):
+        self.mesh = mesh
+        self.exact_above = exact_above
+        points, _ = trimesh.sample.sample_surface(mesh, samples, seed=seed)
+        self.tree = cKDTree(points)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        distance, _ = self.tree.query(points)
+        far = distance > self.exact_above
+        if far.any():
+            _, distance[far], _ = trimesh.proximity.closest_point(self.mesh, points[far])
+        return distance
+
+
 def measure(
-    mesh: trimesh.Trimesh, hulls: list[trimesh.Trimesh], samples: int = 4000, seed: int = 0
+    mesh: trimesh.Trimesh,
+    hulls: list[trimesh.Trimesh],
+    samples: int = 4000,
+    seed: int = 0,
+    distance: SurfaceDistance | None = None,
 ) -> Fidelity:
     """Volume ratio and outer-surface distance of `hulls` against the watertight `mesh`."""
     points = outer_surface_samples(hulls, samples, seed)
-    _, distance, _ = trimesh.proximity.closest_point(mesh, points)
+    d = (distance or SurfaceDistance(mesh, seed=seed))(points)
     return Fidelity(
         volume_ratio=union_volume(hulls) / float(mesh.volume),
-        surface_p95=float(np.percentile(distance, 95)),
-        surface_max=float(distance.max()),
+        surface_p95=float(np.percentile(d, 95)),
+        surface_max=float(d.max()),
         samples=int(len(points)),
     )
