@@ -12,7 +12,7 @@ from pxr import Usd, UsdPhysics
 
 from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.assets.decompose import limit_vertices, merge_hulls
-from gomp_data.assets.fidelity import FidelityTarget, measure
+from gomp_data.assets.fidelity import FidelityTarget, SurfaceDistance, measure
 from gomp_data.assets.repair import load_mesh, repair
 from gomp_data.errors import MeshError
 
@@ -106,11 +106,23 @@ def test_fidelity_of_an_exact_and_a_bloated_decomposition():
     halves = [trimesh.creation.box((0.05, 0.06, 0.04)).apply_translation([s * 0.025, 0, 0]) for s in (-1, 1)]
     exact = measure(box, halves)
     assert exact.volume_ratio == pytest.approx(1.0, abs=1e-6)
-    assert exact.surface_p95 < 1e-6
+    assert exact.surface_p95 <= 1e-3  # below 1 mm the distance is a k-d tree upper bound
     assert exact.meets(FidelityTarget())
     bloated = measure(box, [trimesh.creation.box((0.12, 0.08, 0.06))])
     assert bloated.volume_ratio > 1.25 and bloated.surface_p95 > 0.005
     assert not bloated.meets(FidelityTarget())
+
+
+def test_surface_distance_is_exact_where_it_matters_and_never_low():
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    rng = np.random.default_rng(1)
+    points = sphere.sample(2000, seed=2) * rng.uniform(0.9, 1.1, size=(2000, 1))
+    _, exact, _ = trimesh.proximity.closest_point(sphere, points)
+    fast = SurfaceDistance(sphere)(points)
+    assert (fast >= exact - 1e-12).all()
+    far = exact > 1e-3
+    np.testing.assert_allclose(fast[far], exact[far], rtol=1e-9)
+    assert (fast[~far] <= 1e-3 + 1e-12).all()
 
 
 @pytest.fixture(scope="module")
