@@ -5,7 +5,8 @@ dominate its run time on hollow objects (an O(n²) merge with a concavity evalua
 Instead, hulls are merged greedily by the empty volume a merge adds (cheap with qhull), and each
 hull is then reduced to the vertex budget by incremental farthest-point hull construction.
 The single convex hull is tried first (most scanned objects are nearly convex and CoACD would
-spend seconds confirming it); then concavity thresholds coarse to fine. The first result that
+spend seconds confirming it); then concavity thresholds coarse to fine, until two CoACD
+results have overflowed the hull budget. The first result that
 meets the fidelity target wins, otherwise the closest one is kept and reported as missing it.
 """
 
@@ -31,7 +32,10 @@ coacd.set_log_level("error")
 class DecompositionParams:
     """Defaults measured on the YCB set (BENCHMARKS.md): fast for solids, bounded for shells."""
 
-    thresholds: tuple[float, ...] = (0.05, 0.03)
+    thresholds: tuple[float, ...] = (0.05, 0.03, 0.02)
+    max_overflows: int = 2
+    """Stop refining once this many CoACD results exceeded the hull budget: a finer threshold
+    then only adds pieces that the merge must fuse again (thin shells, BENCHMARKS.md)."""
     max_hulls: int = 64
     max_hull_vertices: int = 64
     simplify_tolerance: float = 1e-3
@@ -203,18 +207,21 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
     simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(tolerance))
     free_volume = params.merge_volume_fraction * float(mesh.volume)
     distance = fid.SurfaceDistance(mesh, seed=seed)
-    attempts, seconds, best = [], [], None
+    attempts, seconds, best, overflows = [], [], None, 0
     for threshold in (None, *params.thresholds):
+        if overflows >= params.max_overflows:
+            break
         start = time.perf_counter()
         if threshold is None:
             parts = [np.asarray(mesh.vertices)]
         else:
             parts = _coacd_parts(simplified, threshold, params, seed)
+            overflows += len(parts) > params.max_hulls
             parts = merge_hulls(parts, params.max_hulls, free_volume) if parts else parts
         if not parts:
             continue
         hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
-        quality = fid.measure(mesh, hulls, seed=seed, distance=distance)
+        quality = fid.measure(mesh, hulls, seed=seed, distance=distance, target=params.target)
         ok = quality.meets(params.target)
         attempts.append({"threshold": threshold, "hulls": len(hulls), "meets_target": ok} | quality.to_dict())
         seconds.append(time.perf_counter() - start)

@@ -93,10 +93,10 @@ class SurfaceDistance:
         points, _ = trimesh.sample.sample_surface(mesh, samples, seed=seed)
         self.tree = cKDTree(points)
 
-    def __call__(self, points: np.ndarray) -> np.ndarray:
+    def __call__(self, points: np.ndarray, exact: bool = True) -> np.ndarray:
         distance, _ = self.tree.query(points)
         far = distance > self.exact_above
-        if far.any():
+        if exact and far.any():
             _, distance[far], _ = trimesh.proximity.closest_point(self.mesh, points[far])
         return distance
 
@@ -107,12 +107,19 @@ def measure(
     samples: int = 4000,
     seed: int = 0,
     distance: SurfaceDistance | None = None,
+    target: FidelityTarget | None = None,
 ) -> Fidelity:
-    """Volume ratio and outer-surface distance of `hulls` against the watertight `mesh`."""
+    """Volume ratio and outer-surface distance of `hulls` against the watertight `mesh`.
+
+    When a `target` is given and the volume ratio already misses it, the distances stay k-d tree
+    upper bounds: the exact pass is slow for hulls far from the surface and cannot change the verdict.
+    """
+    volume_ratio = union_volume(hulls) / float(mesh.volume)
+    exact = target is None or target.volume_ratio_min <= volume_ratio <= target.volume_ratio_max
     points = outer_surface_samples(hulls, samples, seed)
-    d = (distance or SurfaceDistance(mesh, seed=seed))(points)
+    d = (distance or SurfaceDistance(mesh, seed=seed))(points, exact=exact)
     return Fidelity(
-        volume_ratio=union_volume(hulls) / float(mesh.volume),
+        volume_ratio=volume_ratio,
         surface_p95=float(np.percentile(d, 95)),
         surface_max=float(d.max()),
         samples=int(len(points)),
