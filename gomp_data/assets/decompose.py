@@ -5,8 +5,8 @@ dominate its run time on hollow objects (an O(n²) merge with a concavity evalua
 Instead, hulls are merged greedily by the empty volume a merge adds (cheap with qhull), and each
 hull is then reduced to the vertex budget by incremental farthest-point hull construction.
 The single convex hull is tried first (most scanned objects are nearly convex and CoACD would
-spend seconds confirming it); then concavity thresholds coarse to fine, until two CoACD
-results have overflowed the hull budget. The first result that
+spend seconds confirming it); then concavity thresholds coarse to fine, until a CoACD result
+has overflowed the hull budget. The first result that
 meets the fidelity target wins, otherwise the closest one is kept and reported as missing it.
 """
 
@@ -33,7 +33,7 @@ class DecompositionParams:
     """Defaults measured on the YCB set (BENCHMARKS.md): fast for solids, bounded for shells."""
 
     thresholds: tuple[float, ...] = (0.05, 0.03, 0.02)
-    max_overflows: int = 2
+    max_overflows: int = 1
     """Stop refining once this many CoACD results exceeded the hull budget: a finer threshold
     then only adds pieces that the merge must fuse again (thin shells, BENCHMARKS.md)."""
     max_hulls: int = 64
@@ -214,16 +214,18 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         start = time.perf_counter()
         if threshold is None:
             parts = [np.asarray(mesh.vertices)]
+            pieces = 1
         else:
             parts = _coacd_parts(simplified, threshold, params, seed)
-            overflows += len(parts) > params.max_hulls
+            pieces = len(parts)
+            overflows += pieces > params.max_hulls
             parts = merge_hulls(parts, params.max_hulls, free_volume) if parts else parts
         if not parts:
             continue
         hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
         quality = fid.measure(mesh, hulls, seed=seed, distance=distance, target=params.target)
         ok = quality.meets(params.target)
-        attempts.append({"threshold": threshold, "hulls": len(hulls), "meets_target": ok} | quality.to_dict())
+        attempts.append({"threshold": threshold, "pieces": pieces, "hulls": len(hulls), "meets_target": ok} | quality.to_dict())
         seconds.append(time.perf_counter() - start)
         candidate = Decomposition(hulls, quality, threshold, ok, attempts, seconds)
         if best is None or quality.excess(params.target) < best.fidelity.excess(params.target):
