@@ -1,0 +1,259 @@
+"""MuJoCo grasp trials: a free-floating Panda hand closes on the object, lifts it and shakes it.
+
+The procedure follows ACRONYM: the object floats while the hand closes (its weight is cancelled
+by an applied force, as ACRONYM's simulation has no gravity then), then gravity acts while the
+hand lifts 10 cm and shakes along its y axis and about it. The fingers push with at most
+70 N each, the hand's continuous grip force, so heavy objects slip. Success: at the end both
+fingers still touch the object. ACRONYM's motion metrics are the object's integrated linear
+and angular motion relative to the hand during closing and during shaking.
+
+One model per object is compiled once; all trials of a batch run as open-loop controls
+(finger targets, mocap pose of the hand, force on the object) through `mujoco.rollout` on
+MuJoCo's own threads.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from gomp_data import gripper
+
+FINGER_JOINTS = ("finger_left", "finger_right")
+STIFF_SOLREF = (0.004, 1.0)
+"""Contact and limit time constant 2·timestep: MuJoCo's default (0.02 s) lets a 70 N finger
+sink centimetres into the object."""
+FINGER_ARMATURE = 0.1
+"""kg reflected through the finger gearing; a bare 20 g finger makes soft constraints softer."""
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+CONTROL_SPEC = (
+    mujoco.mjtState.mjSTATE_CTRL
+    | mujoco.mjtState.mjSTATE_MOCAP_POS
+    | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+    | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+)
+
+
+@dataclass(frozen=True)
+class TrialParams:
+    friction: float = 0.5
+    """Object–finger sliding friction: the middle of the paper's randomisation range."""
+    grip_force: float = gripper.GRIP_FORCE
+    timestep: float = 0.002
+    close_time: float = 0.3
+    lift_time: float = 0.4
+    lift_height: float = 0.10
+    shake_time: float = 0.6
+    shake_frequency: float = 2.5
+    shake_amplitude: float = 0.015
+    """m along the gripper y axis."""
+    shake_angle: float = 0.2
+    """rad about the gripper y axis."""
+    hold_time: float = 0.2
+    threads: int = 0
+    """MuJoCo threads; 0 means one per core."""
+
+    @property
+    def duration(self) -> float:
+        return self.close_time + self.lift_time + self.shake_time + self.hold_time
+
+
+@dataclass
+class TrialResults:
+    success: np.ndarray
+    """(N,) both fingers touch the object at the end."""
+    closing_linear: np.ndarray
+    closing_angular: np.ndarray
+    shaking_linear: np.ndarray
+    shaking_angular: np.ndarray
+    """(N,) integrated motion of the object relative to the hand (m, rad), as ACRONYM records."""
+    final_opening: np.ndarray
+    """(N,) distance between the finger inner faces at the end (m)."""
+
+
+def _add_hand(spec: mujoco.MjSpec, params: TrialParams) -> None:
+    """The hand as a free body welded to a mocap target, with two force-limited slide fingers."""
+    world = spec.worldbody
+    world.add_body(name="hand_target", mocap=True)
+    hand = world.add_body(name="hand", gravcomp=1.0)  # the arm carries the hand's own weight
+    hand.add_freejoint(name="hand_free")
+    palm, left, right = gripper.collision_boxes(gripper.MAX_OPENING)
+    hand.add_geom(name="palm", type=mujoco.mjtGeom.mjGEOM_BOX, size=[s / 2 for s in palm.size], pos=palm.centre,
+                  mass=gripper.MASS - 0.04)
+    for name, box, sign in (("finger_left", left, 1.0), ("finger_right", right, -1.0)):
+        body = hand.add_body(name=name, pos=[0, 0, 0], gravcomp=1.0)
+        body.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[sign, 0, 0], range=[-gripper.MAX_OPENING / 2, 0],
+                       limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=2.0, armature=FINGER_ARMATURE,
+                       solref_limit=list(STIFF_SOLREF))
+        body.add_geom(name=f"{name}_pad", type=mujoco.mjtGeom.mjGEOM_BOX, size=[s / 2 for s in box.size], pos=box.centre,
+                      mass=0.02, friction=[params.friction, 0.005, 0.0001], condim=4, solref=list(STIFF_SOLREF))
+        act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        kp = 10 * params.grip_force / (gripper.MAX_OPENING / 2)
+        act.set_to_position(kp=kp)
+        act.forcerange = [-params.grip_force, params.grip_force]
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [-gripper.MAX_OPENING / 2, 0]
+    # The Panda's fingers are driven by one mechanism: they move symmetrically.
+    spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGER_JOINTS[0], name2=FINGER_JOINTS[1],
+                      objtype=mujoco.mjtObj.mjOBJ_JOINT, data=[0, 1, 0, 0, 0] + [0] * 7, solref=list(STIFF_SOLREF))
+    weld = spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1="hand", name2="hand_target", objtype=mujoco.mjtObj.mjOBJ_BODY)
+    weld.solref = [0.004, 1.0]
+
+
+def build_model(object_xml: str | Path, params: TrialParams = TrialParams()) -> mujoco.MjModel:
+    """Object (its hulls, mass and inertia from `assets`) plus the hand, compiled once."""
+    spec = mujoco.MjSpec.from_file(str(object_xml))
+    spec.option.timestep = params.timestep
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.noslip_iterations = 0
+    for geom in spec.geoms:
+        if geom.contype:  # the collision hulls
+            geom.friction = [params.friction, 0.005, 0.0001]
+            geom.condim = 4
+            geom.solref = list(STIFF_SOLREF)
+    _add_hand(spec, params)
+    return spec.compile()
+
+
+class GraspTrial:
+    """Runs batches of grasp trials on one object; the model and per-thread data are reused."""
+
+    def __init__(self, object_xml: str | Path, params: TrialParams = TrialParams()) -> None:
+        self.params = params
+        self.model = build_model(object_xml, params)
+        threads = params.threads or os.cpu_count() or 1
+        self._data = [mujoco.MjData(self.model) for _ in range(threads)]
+        m = self.model
+        self._object_body = 1
+        self._hand_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand")
+        self._object_mass = float(m.body_subtreemass[self._object_body])
+        self._object_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self._object_body and m.geom_contype[g]}
+        self._finger_geoms = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_pad") for n in FINGER_JOINTS]
+        self._finger_qpos = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in FINGER_JOINTS]
+        self._hand_qpos = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")]
+        self._object_qpos = m.jnt_qposadr[m.body_jntadr[self._object_body]]
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.params.duration / self.params.timestep))
+
+    def _phase_steps(self) -> tuple[int, int, int]:
+        dt = self.params.timestep
+        close = int(round(self.params.close_time / dt))
+        lift = close + int(round(self.params.lift_time / dt))
+        shake = lift + int(round(self.params.shake_time / dt))
+        return close, lift, shake
+
+    def _initial_states(self, T_obj_grasp: np.ndarray) -> np.ndarray:
+        """Object at the world origin in its own frame, hand at the grasp, fingers open."""
+        m, d = self.model, self._data[0]
+        states = np.empty((len(T_obj_grasp), mujoco.mj_stateSize(m, STATE_SPEC)))
+        for i, T in enumerate(T_obj_grasp):
+            mujoco.mj_resetData(m, d)
+            d.qpos[self._object_qpos : self._object_qpos + 7] = [0, 0, 0, 1, 0, 0, 0]
+            d.qpos[self._hand_qpos : self._hand_qpos + 3] = T[:3, 3]
+            d.qpos[self._hand_qpos + 3 : self._hand_qpos + 7] = _quat_wxyz(T[:3, :3])
+            mujoco.mj_getState(m, d, states[i], STATE_SPEC)
+        return states
+
+    def _controls(self, T_obj_grasp: np.ndarray) -> np.ndarray:
+        """(N, steps, ncontrol): finger targets, the hand's mocap path and the object's force."""
+        p = self.params
+        n, steps = len(T_obj_grasp), self.steps
+        close, lift, shake = self._phase_steps()
+        t = np.arange(steps) * p.timestep
+        rise = np.clip((np.arange(steps) - close) / max(lift - close, 1), 0.0, 1.0)
+        height = p.lift_height * (3 * rise**2 - 2 * rise**3)  # smooth start and stop
+        in_shake = (np.arange(steps) >= lift) & (np.arange(steps) < shake)
+        phase = 2 * np.pi * p.shake_frequency * (t - lift * p.timestep)
+        wobble = np.where(in_shake, np.sin(phase), 0.0)
+
+        y_axis = T_obj_grasp[:, :3, 1]
+        pos = T_obj_grasp[:, None, :3, 3] + height[None, :, None] * np.array([0, 0, 1.0])
+        pos = pos + p.shake_amplitude * wobble[None, :, None] * y_axis[:, None, :]
+        base = Rotation.from_matrix(T_obj_grasp[:, :3, :3])
+        quat = np.empty((n, steps, 4))
+        for i in range(n):  # rotation about the gripper's own y axis
+            rot = base[i] * Rotation.from_rotvec(np.outer(p.shake_angle * wobble, [0, 1.0, 0]))
+            quat[i] = rot.as_quat()[:, [3, 0, 1, 2]]
+
+        nu, nbody = self.model.nu, self.model.nbody
+        # Finger targets sweep from open to closed over most of the closing phase (about 0.18 m/s,
+        # the order of the Panda's finger speed), so the pads meet the object gently; once it
+        # blocks them the force saturates at the grip force.
+        sweep = np.clip(np.arange(steps) / max(int(0.75 * close), 1), 0.0, 1.0)
+        ctrl = np.broadcast_to((-gripper.MAX_OPENING / 2 * sweep)[None, :, None], (n, steps, nu))
+        xfrc = np.zeros((n, steps, nbody, 6))
+        xfrc[:, :close, self._object_body, 2] = self._object_mass * -self.model.opt.gravity[2]
+        # mj_setState order follows the mjtState bits: ctrl, xfrc_applied, mocap_pos, mocap_quat.
+        return np.concatenate([ctrl, xfrc.reshape(n, steps, -1), pos, quat], axis=2)
+
+    def run(self, T_obj_grasp: np.ndarray) -> TrialResults:
+        """Simulate every grasp (N, 4, 4) given in the object frame."""
+        T = np.asarray(T_obj_grasp, dtype=np.float64).reshape(-1, 4, 4)
+        states = self._initial_states(T)
+        controls = self._controls(T)
+        traj, _ = mujoco.rollout.rollout(self.model, self._data, states, controls, control_spec=CONTROL_SPEC)
+        return self._evaluate(traj)
+
+    def _evaluate(self, traj: np.ndarray) -> TrialResults:
+        m, d = self.model, self._data[0]
+        qpos = traj[:, :, 1 : 1 + m.nq]  # FULLPHYSICS: time, qpos, qvel, ...
+        rel_pos, rel_rot = _relative_pose(qpos, self._hand_qpos, self._object_qpos)
+        close, _, shake = self._phase_steps()
+        lin = np.linalg.norm(np.diff(rel_pos, axis=1), axis=2)
+        ang = _angular_steps(rel_rot)
+        success = np.empty(len(traj), dtype=bool)
+        opening = np.empty(len(traj))
+        for i in range(len(traj)):
+            mujoco.mj_setState(m, d, traj[i, -1], STATE_SPEC)
+            mujoco.mj_forward(m, d)
+            success[i] = self._held(d)
+            opening[i] = gripper.MAX_OPENING + d.qpos[self._finger_qpos[0]] + d.qpos[self._finger_qpos[1]]
+        return TrialResults(
+            success=success,
+            closing_linear=lin[:, :close].sum(axis=1),
+            closing_angular=ang[:, :close].sum(axis=1),
+            shaking_linear=lin[:, close:shake].sum(axis=1),
+            shaking_angular=ang[:, close:shake].sum(axis=1),
+            final_opening=opening,
+        )
+
+    def _held(self, d: mujoco.MjData) -> bool:
+        touching = set()
+        for c in d.contact[: d.ncon]:
+            pair = {int(c.geom1), int(c.geom2)}
+            for k, finger in enumerate(self._finger_geoms):
+                if finger in pair and pair & self._object_geoms:
+                    touching.add(k)
+        return len(touching) == 2
+
+
+def _quat_wxyz(R: np.ndarray) -> np.ndarray:
+    return Rotation.from_matrix(R).as_quat()[[3, 0, 1, 2]]
+
+
+def _relative_pose(qpos: np.ndarray, hand: int, obj: int) -> tuple[np.ndarray, np.ndarray]:
+    """Object position (N, S, 3) and rotation in the hand frame along every trajectory."""
+    n, s = qpos.shape[:2]
+    hand_rot = Rotation.from_quat(qpos[:, :, hand + 3 : hand + 7].reshape(-1, 4)[:, [1, 2, 3, 0]])
+    obj_rot = Rotation.from_quat(qpos[:, :, obj + 3 : obj + 7].reshape(-1, 4)[:, [1, 2, 3, 0]])
+    delta = (qpos[:, :, obj : obj + 3] - qpos[:, :, hand : hand + 3]).reshape(-1, 3)
+    rel_pos = hand_rot.inv().apply(delta).reshape(n, s, 3)
+    rel_rot = (hand_rot.inv() * obj_rot).as_rotvec().reshape(n, s, 3)
+    return rel_pos, rel_rot
+
+
+def _angular_steps(rel_rotvec: np.ndarray) -> np.ndarray:
+    """(N, S-1) rotation angle between consecutive relative orientations."""
+    n, s = rel_rotvec.shape[:2]
+    r = Rotation.from_rotvec(rel_rotvec.reshape(-1, 3))
+    r = r.as_quat().reshape(n, s, 4)
+    dots = np.abs(np.einsum("nsi,nsi->ns", r[:, :-1], r[:, 1:]))
+    return 2 * np.arccos(np.clip(dots, 0.0, 1.0))
