@@ -1,15 +1,15 @@
 """MuJoCo grasp trials: a free-floating Panda hand closes on the object, lifts it and shakes it.
 
-The procedure follows ACRONYM: the object floats while the hand closes (its weight is cancelled
-by an applied force, as ACRONYM's simulation has no gravity then), then gravity acts while the
-hand lifts 10 cm and shakes along its y axis and about it. The fingers push with at most
+The procedure follows ACRONYM: the object floats while the hand closes (gravity is off for that
+phase, as in ACRONYM), then gravity acts while the hand lifts 10 cm and shakes along its y axis
+and about it; the hand's own weight is compensated, as an arm would carry it. The fingers push with at most
 70 N each, the hand's continuous grip force, so heavy objects slip. Success: at the end both
 fingers still touch the object. ACRONYM's motion metrics are the object's integrated linear
 and angular motion relative to the hand during closing and during shaking.
 
 One model per object is compiled once; all trials of a batch run as open-loop controls
-(finger targets, mocap pose of the hand, force on the object) through `mujoco.rollout` on
-MuJoCo's own threads.
+(finger targets, mocap pose of the hand) through `mujoco.rollout` on MuJoCo's own threads, in
+two calls: closing without gravity, then the rest from the closed states.
 """
 
 from __future__ import annotations
@@ -32,12 +32,9 @@ sink centimetres into the object."""
 FINGER_ARMATURE = 0.1
 """kg reflected through the finger gearing; a bare 20 g finger makes soft constraints softer."""
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-CONTROL_SPEC = (
-    mujoco.mjtState.mjSTATE_CTRL
-    | mujoco.mjtState.mjSTATE_MOCAP_POS
-    | mujoco.mjtState.mjSTATE_MOCAP_QUAT
-    | mujoco.mjtState.mjSTATE_XFRC_APPLIED
-)
+CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+CHUNK = 256
+"""Trials per rollout call: bounds the memory of the state trajectories (about 30 MB)."""
 
 
 @dataclass(frozen=True)
@@ -49,13 +46,16 @@ class TrialParams:
     close_time: float = 0.3
     lift_time: float = 0.4
     lift_height: float = 0.10
-    shake_time: float = 0.6
+    shake_time: float = 0.4
+    """One full cycle at shake_frequency."""
     shake_frequency: float = 2.5
     shake_amplitude: float = 0.015
     """m along the gripper y axis."""
     shake_angle: float = 0.2
     """rad about the gripper y axis."""
-    hold_time: float = 0.2
+    hold_time: float = 0.1
+    solver_iterations: int = 20
+    """Newton iterations per step; MuJoCo's 100 changed no outcome on YCB objects and cost 20%."""
     threads: int = 0
     """MuJoCo threads; 0 means one per core."""
 
@@ -111,7 +111,8 @@ def build_model(object_xml: str | Path, params: TrialParams = TrialParams()) -> 
     spec = mujoco.MjSpec.from_file(str(object_xml))
     spec.option.timestep = params.timestep
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.noslip_iterations = 0
+    spec.option.iterations = params.solver_iterations
+    spec.option.ls_iterations = max(params.solver_iterations // 2, 4)
     for geom in spec.geoms:
         if geom.contype:  # the collision hulls
             geom.friction = [params.friction, 0.005, 0.0001]
@@ -132,7 +133,6 @@ class GraspTrial:
         m = self.model
         self._object_body = 1
         self._hand_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand")
-        self._object_mass = float(m.body_subtreemass[self._object_body])
         self._object_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self._object_body and m.geom_contype[g]}
         self._finger_geoms = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_pad") for n in FINGER_JOINTS]
         self._finger_qpos = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in FINGER_JOINTS]
@@ -163,7 +163,7 @@ class GraspTrial:
         return states
 
     def _controls(self, T_obj_grasp: np.ndarray) -> np.ndarray:
-        """(N, steps, ncontrol): finger targets, the hand's mocap path and the object's force."""
+        """(N, steps, ncontrol): finger targets and the hand's mocap path."""
         p = self.params
         n, steps = len(T_obj_grasp), self.steps
         close, lift, shake = self._phase_steps()
@@ -183,24 +183,34 @@ class GraspTrial:
             rot = base[i] * Rotation.from_rotvec(np.outer(p.shake_angle * wobble, [0, 1.0, 0]))
             quat[i] = rot.as_quat()[:, [3, 0, 1, 2]]
 
-        nu, nbody = self.model.nu, self.model.nbody
+        nu = self.model.nu
         # Finger targets sweep from open to closed over most of the closing phase (about 0.18 m/s,
         # the order of the Panda's finger speed), so the pads meet the object gently; once it
         # blocks them the force saturates at the grip force.
         sweep = np.clip(np.arange(steps) / max(int(0.75 * close), 1), 0.0, 1.0)
         ctrl = np.broadcast_to((-gripper.MAX_OPENING / 2 * sweep)[None, :, None], (n, steps, nu))
-        xfrc = np.zeros((n, steps, nbody, 6))
-        xfrc[:, :close, self._object_body, 2] = self._object_mass * -self.model.opt.gravity[2]
-        # mj_setState order follows the mjtState bits: ctrl, xfrc_applied, mocap_pos, mocap_quat.
-        return np.concatenate([ctrl, xfrc.reshape(n, steps, -1), pos, quat], axis=2)
+        # mj_setState order follows the mjtState bits: ctrl, mocap_pos, mocap_quat.
+        return np.concatenate([ctrl, pos, quat], axis=2)
 
     def run(self, T_obj_grasp: np.ndarray) -> TrialResults:
         """Simulate every grasp (N, 4, 4) given in the object frame."""
         T = np.asarray(T_obj_grasp, dtype=np.float64).reshape(-1, 4, 4)
-        states = self._initial_states(T)
+        parts = [self._evaluate(self._simulate(T[i : i + CHUNK])) for i in range(0, len(T), CHUNK)]
+        return TrialResults(*(np.concatenate(f) for f in zip(*(vars(p).values() for p in parts))))
+
+    def _simulate(self, T: np.ndarray) -> np.ndarray:
+        """(N, steps, nstate) trajectories: closing without gravity, then lift and shake with it."""
+        close = self._phase_steps()[0]
         controls = self._controls(T)
-        traj, _ = mujoco.rollout.rollout(self.model, self._data, states, controls, control_spec=CONTROL_SPEC)
-        return self._evaluate(traj)
+        gravity = self.model.opt.gravity.copy()
+        self.model.opt.gravity[:] = 0.0
+        try:
+            closing, _ = mujoco.rollout.rollout(self.model, self._data, self._initial_states(T), controls[:, :close],
+                                                control_spec=CONTROL_SPEC)
+        finally:
+            self.model.opt.gravity[:] = gravity
+        rest, _ = mujoco.rollout.rollout(self.model, self._data, closing[:, -1], controls[:, close:], control_spec=CONTROL_SPEC)
+        return np.concatenate([closing, rest], axis=1)
 
     def _evaluate(self, traj: np.ndarray) -> TrialResults:
         m, d = self.model, self._data[0]
