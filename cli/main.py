@@ -18,6 +18,8 @@ from gomp_data.errors import ConfigError, GompDataError
 app = typer.Typer(help="Build graspable sets from object meshes.", no_args_is_help=True, add_completion=False)
 objects_app = typer.Typer(help="Object catalogues.", no_args_is_help=True)
 app.add_typer(objects_app, name="objects")
+grasps_app = typer.Typer(help="Grasp labels.", no_args_is_help=True)
+app.add_typer(grasps_app, name="grasps")
 console = Console()
 err_console = Console(stderr=True)
 
@@ -74,6 +76,8 @@ def build(
     units: str = typer.Option("auto", "--units", help="Mesh units: auto (mm if larger than 3 m), m, cm, mm."),
     density: float = typer.Option(500.0, "--density", min=1e-6, help="kg/m³ for objects without a known mass."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun stages that failed with the same inputs."),
+    grasp_sampler: str = typer.Option("analytic", "--grasp-sampler", help="Grasp candidates: analytic (antipodal)."),
+    grasp_candidates: int = typer.Option(2000, "--grasp-candidates", min=1, help="Collision-free grasp candidates per object."),
 ) -> None:
     """Run the pipeline's stages for every object of a source."""
     from gomp_data.datasets import open_source
@@ -87,6 +91,7 @@ def build(
         source = open_source(objects, ycb_mirror=ycb_mirror)
         params = default_params()
         params["assets"].update(units=units, density=density)
+        params["grasps"].update(sampler=grasp_sampler, candidates=grasp_candidates)
         config = BuildConfig(out=out, stages=resolve_stages(_split(stages)), params=params, seed=seed, retry_failed=retry_failed)
         with _BuildProgress() as progress:
             outcomes = run_build(source, config, LocalExecutor(workers), only=_split(only) or None, on_event=progress.event)
@@ -94,6 +99,33 @@ def build(
         _fail_usage(str(e))
     _print_summary(outcomes, config.stages)
     raise typer.Exit(EXIT_OK if all(o.ok for o in outcomes) else EXIT_FAILED)
+
+
+@grasps_app.command("export")
+def grasps_export(
+    out: Path = typer.Argument(..., help="A build's output folder."),
+    dest: Path = typer.Option(..., "--dest", help="Folder for <object_id>.h5."),
+    fmt: str = typer.Option("acronym", "--format", help="acronym (HDF5, ACRONYM's keys)."),
+) -> None:
+    """Write every object's simulated grasps in ACRONYM's HDF5 layout."""
+    import json as _json
+
+    from gomp_data.grasps.acronym import from_annotation, write_acronym
+    from gomp_data.grasps.annotate import load_grasps
+
+    if fmt != "acronym":
+        _fail_usage(f"--format {fmt!r}: only 'acronym' is supported")
+    folders = sorted(p for p in (out / "objects").glob("*/grasps") if (p / "summary.json").is_file())
+    if not folders:
+        _fail_usage(f"{out} has no grasps (run gomp-data build --stages assets,grasps first)")
+    for folder in folders:
+        object_id = folder.parent.name
+        meta = _json.loads((folder.parent / "assets" / "meta.json").read_text())
+        record = _json.loads((folder.parent / "stage-grasps.json").read_text())
+        friction = record["params"]["trial"]["friction"]
+        mesh_file = str((folder.parent / "assets" / "mesh.obj").resolve())
+        write_acronym(dest / f"{object_id}.h5", from_annotation(meta, load_grasps(folder), friction, mesh_file))
+        console.print(f"{object_id}: {dest / (object_id + '.h5')}")
 
 
 class _BuildProgress:

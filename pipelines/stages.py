@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from gomp_data.assets.build import AssetParams, build_assets
+from gomp_data.errors import ConfigError
+from gomp_data.grasps.annotate import AnnotationParams, annotate
 
 from .stage import Stage, StageContext
 
@@ -26,11 +28,20 @@ def _run_assets(ctx: StageContext) -> dict:
     }
 
 
-ASSETS = Stage(name="assets", version=1, requires=(), run=_run_assets)
+def _run_grasps(ctx: StageContext) -> dict:
+    params = dict(ctx.params)
+    sampler = params.pop("sampler", "analytic")
+    if sampler != "analytic":
+        raise ConfigError(f"grasp sampler {sampler!r} is not available; use 'analytic'")
+    return annotate(ctx.inputs["assets"], ctx.out_dir, AnnotationParams.from_dict(params), seed=ctx.seed)
 
-STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS,)}
+
+ASSETS = Stage(name="assets", version=1, requires=(), run=_run_assets)
+GRASPS = Stage(name="grasps", version=1, requires=("assets",), run=_run_grasps)
+
+STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS)}
 """Every stage in pipeline order."""
 
 
 def default_params() -> dict[str, dict]:
-    return {"assets": AssetParams().to_dict()}
+    return {"assets": AssetParams().to_dict(), "grasps": {"sampler": "analytic"} | AnnotationParams().to_dict()}

@@ -59,8 +59,9 @@ def test_antipodal_candidates_are_collision_free_and_fit_the_stroke(tmp_path):
     _, mesh, hulls = box_assets(tmp_path, (0.06, 0.12, 0.05), 0.3)
     collider = GripperCollider(hulls)
     c = sample_antipodal(mesh, collider, 300, np.random.default_rng(0))
-    assert len(c.width) == 300
-    assert not collider.in_collision(c.T_obj_grasp).any()
+    assert (~c.collision).sum() == 300
+    np.testing.assert_array_equal(collider.in_collision(c.T_obj_grasp), c.collision)
+    c = c.collision_free()
     assert (c.width < MAX_OPENING).all()
     R = c.T_obj_grasp[:, :3, :3]
     np.testing.assert_allclose(np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
@@ -73,7 +74,7 @@ def test_antipodal_candidates_are_collision_free_and_fit_the_stroke(tmp_path):
 def box_trials(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("box")
     out, mesh, hulls = box_assets(tmp, (0.06, 0.12, 0.05), 0.3)
-    c = sample_antipodal(mesh, GripperCollider(hulls), 400, np.random.default_rng(1))
+    c = sample_antipodal(mesh, GripperCollider(hulls), 400, np.random.default_rng(1)).collision_free()
     return tmp, mesh, hulls, c, GraspTrial(out / "object.xml").run(c.T_obj_grasp)
 
 
@@ -96,7 +97,7 @@ def test_heavier_box_fails_more_trials(box_trials, tmp_path):
 
 def test_small_cube_succeeds_from_every_collision_free_candidate(tmp_path):
     out, mesh, hulls = box_assets(tmp_path, (0.02, 0.02, 0.02), 0.02, name="cube")
-    c = sample_antipodal(mesh, GripperCollider(hulls), 100, np.random.default_rng(2))
+    c = sample_antipodal(mesh, GripperCollider(hulls), 100, np.random.default_rng(2)).collision_free()
     result = GraspTrial(out / "object.xml").run(c.T_obj_grasp)
     assert result.success.all(), np.flatnonzero(~result.success)
     assert (result.final_opening > 0.015).all()

@@ -27,8 +27,14 @@ class Candidates:
     """(N,) chord length between the two contacts (m)."""
     contacts: np.ndarray
     """(N, 2, 3) the two contact points."""
+    collision: np.ndarray
+    """(N,) the gripper at full opening touches the object: rejected before any trial."""
     sampled: int
     """How many surface points were drawn to get these (for the acceptance rate)."""
+
+    def collision_free(self) -> "Candidates":
+        keep = ~self.collision
+        return Candidates(self.T_obj_grasp[keep], self.width[keep], self.contacts[keep], self.collision[keep], self.sampled)
 
 
 def _perpendicular(axis: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -64,9 +70,10 @@ def sample_antipodal(
     margin: float = 0.002,
     max_rounds: int = 20,
 ) -> Candidates:
-    """Up to `count` collision-free antipodal candidates (fewer only when the object has few)."""
+    """Antipodal candidates until `count` of them are collision-free (fewer only when the object
+    has few), with the colliding ones drawn on the way kept and flagged."""
     cone = np.arctan(friction)
-    kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    kept: list[tuple[np.ndarray, ...]] = []
     have, sampled = 0, 0
     for _ in range(max_rounds):
         if have >= count:
@@ -89,8 +96,11 @@ def sample_antipodal(
         approach = _perpendicular(axis, rng)
         depth = rng.choice(np.asarray(DEPTHS), size=len(width))
         T = grasp_frames((p1 + p2) / 2, axis, approach, depth)
-        free = ~collider.in_collision(T, MAX_OPENING)
-        kept.append((T[free], width[free], np.stack([p1, p2], axis=1)[free]))
-        have += int(free.sum())
-    T, width, contacts = (np.concatenate(x)[:count] for x in zip(*kept)) if kept else (np.zeros((0, 4, 4)), np.zeros(0), np.zeros((0, 2, 3)))
-    return Candidates(T, width, contacts, sampled)
+        collision = collider.in_collision(T, MAX_OPENING)
+        kept.append((T, width, np.stack([p1, p2], axis=1), collision))
+        have += int((~collision).sum())
+    if not kept:
+        return Candidates(np.zeros((0, 4, 4)), np.zeros(0), np.zeros((0, 2, 3)), np.zeros(0, dtype=bool), sampled)
+    T, width, contacts, collision = (np.concatenate(x) for x in zip(*kept))
+    end = int(np.searchsorted(np.cumsum(~collision), count) + 1) if have > count else len(T)
+    return Candidates(T[:end], width[:end], contacts[:end], collision[:end], sampled)

@@ -57,7 +57,8 @@ class TrialParams:
     solver_iterations: int = 20
     """Newton iterations per step; MuJoCo's 100 changed no outcome on YCB objects and cost 20%."""
     threads: int = 0
-    """MuJoCo threads; 0 means one per core."""
+    """MuJoCo threads; 0 means $GOMP_DATA_THREADS (1 inside a build's worker processes, where
+    the pool is the parallelism) or else one per core."""
 
     @property
     def duration(self) -> float:
@@ -128,7 +129,7 @@ class GraspTrial:
     def __init__(self, object_xml: str | Path, params: TrialParams = TrialParams()) -> None:
         self.params = params
         self.model = build_model(object_xml, params)
-        threads = params.threads or os.cpu_count() or 1
+        threads = params.threads or int(os.environ.get("GOMP_DATA_THREADS", 0)) or os.cpu_count() or 1
         self._data = [mujoco.MjData(self.model) for _ in range(threads)]
         m = self.model
         self._object_body = 1
