@@ -75,15 +75,17 @@ def main() -> None:
     ref = min(rows, key=lambda r: abs(r["hulls"] - 16))
     meta, mesh, hulls = load(Path(args.assets) / "objects" / ref["object"] / "assets")
     collider = GripperCollider(hulls)
-    poses = random_poses(20000, 1)
-    start = time.perf_counter()
-    hits = collider.in_collision(poses)
-    checks_s = len(poses) / (time.perf_counter() - start)
+    rates = {}
+    drawn = sample_antipodal(mesh, collider, 20000, np.random.default_rng(2))
+    for name, poses in (("random_poses", random_poses(20000, 1)), ("antipodal_candidates", drawn.T_obj_grasp[:20000])):
+        start = time.perf_counter()
+        hits = collider.in_collision(poses)
+        rates[name] = {"checks_per_s": len(poses) / (time.perf_counter() - start), "colliding": float(hits.mean()), "n": len(poses)}
     trial = GraspTrial(Path(args.assets) / "objects" / ref["object"] / "assets" / "object.xml")
     report = {
         "rows": rows,
         "rate_object": ref["object"], "rate_object_hulls": ref["hulls"],
-        "collision_checks_per_s": checks_s, "random_pose_collision_fraction": float(hits.mean()),
+        "collision_checks": rates,
         "trials_per_s": ref["trials_per_s"],
         "simulated_seconds_per_trial": trial.params.duration, "steps_per_trial": trial.steps,
         "timestep": trial.params.timestep,
