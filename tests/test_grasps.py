@@ -101,3 +101,5 @@ def test_small_cube_succeeds_from_every_collision_free_candidate(tmp_path):
     result = GraspTrial(out / "object.xml").run(c.T_obj_grasp)
     assert result.success.all(), np.flatnonzero(~result.success)
     assert (result.final_opening > 0.015).all()
+    # a firmly held cube barely moves in the hand: ACRONYM's motion metrics stay small
+    assert np.median(result.shaking_linear) < 0.01 and np.median(result.shaking_angular) < 0.1

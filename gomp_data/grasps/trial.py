@@ -55,7 +55,7 @@ class TrialParams:
     """rad about the gripper y axis."""
     hold_time: float = 0.1
     solver_iterations: int = 20
-    """Newton iterations per step; MuJoCo's 100 changed no outcome on YCB objects and cost 20%."""
+    """Newton iterations per step: MuJoCo's 100 gave the same success rate on 400 pitcher trials, 20% slower."""
     threads: int = 0
     """MuJoCo threads; 0 means $GOMP_DATA_THREADS (1 inside a build's worker processes, where
     the pool is the parallelism) or else one per core."""
@@ -103,8 +103,8 @@ def _add_hand(spec: mujoco.MjSpec, params: TrialParams) -> None:
     # The Panda's fingers are driven by one mechanism: they move symmetrically.
     spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGER_JOINTS[0], name2=FINGER_JOINTS[1],
                       objtype=mujoco.mjtObj.mjOBJ_JOINT, data=[0, 1, 0, 0, 0] + [0] * 7, solref=list(STIFF_SOLREF))
-    weld = spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1="hand", name2="hand_target", objtype=mujoco.mjtObj.mjOBJ_BODY)
-    weld.solref = [0.004, 1.0]
+    spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1="hand", name2="hand_target", objtype=mujoco.mjtObj.mjOBJ_BODY,
+                      solref=list(STIFF_SOLREF))
 
 
 def build_model(object_xml: str | Path, params: TrialParams = TrialParams()) -> mujoco.MjModel:
@@ -133,7 +133,6 @@ class GraspTrial:
         self._data = [mujoco.MjData(self.model) for _ in range(threads)]
         m = self.model
         self._object_body = 1
-        self._hand_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand")
         self._object_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self._object_body and m.geom_contype[g]}
         self._finger_geoms = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_pad") for n in FINGER_JOINTS]
         self._finger_qpos = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in FINGER_JOINTS]
@@ -216,10 +215,10 @@ class GraspTrial:
     def _evaluate(self, traj: np.ndarray) -> TrialResults:
         m, d = self.model, self._data[0]
         qpos = traj[:, :, 1 : 1 + m.nq]  # FULLPHYSICS: time, qpos, qvel, ...
-        rel_pos, rel_rot = _relative_pose(qpos, self._hand_qpos, self._object_qpos)
+        rel_pos, rel_quat = _relative_pose(qpos, self._hand_qpos, self._object_qpos)
         close, _, shake = self._phase_steps()
         lin = np.linalg.norm(np.diff(rel_pos, axis=1), axis=2)
-        ang = _angular_steps(rel_rot)
+        ang = _angular_steps(rel_quat)
         success = np.empty(len(traj), dtype=bool)
         opening = np.empty(len(traj))
         for i in range(len(traj)):
@@ -251,20 +250,17 @@ def _quat_wxyz(R: np.ndarray) -> np.ndarray:
 
 
 def _relative_pose(qpos: np.ndarray, hand: int, obj: int) -> tuple[np.ndarray, np.ndarray]:
-    """Object position (N, S, 3) and rotation in the hand frame along every trajectory."""
+    """Object position (N, S, 3) and orientation quaternion (N, S, 4) in the hand frame."""
     n, s = qpos.shape[:2]
     hand_rot = Rotation.from_quat(qpos[:, :, hand + 3 : hand + 7].reshape(-1, 4)[:, [1, 2, 3, 0]])
     obj_rot = Rotation.from_quat(qpos[:, :, obj + 3 : obj + 7].reshape(-1, 4)[:, [1, 2, 3, 0]])
     delta = (qpos[:, :, obj : obj + 3] - qpos[:, :, hand : hand + 3]).reshape(-1, 3)
     rel_pos = hand_rot.inv().apply(delta).reshape(n, s, 3)
-    rel_rot = (hand_rot.inv() * obj_rot).as_rotvec().reshape(n, s, 3)
-    return rel_pos, rel_rot
+    rel_quat = (hand_rot.inv() * obj_rot).as_quat().reshape(n, s, 4)
+    return rel_pos, rel_quat
 
 
-def _angular_steps(rel_rotvec: np.ndarray) -> np.ndarray:
+def _angular_steps(rel_quat: np.ndarray) -> np.ndarray:
     """(N, S-1) rotation angle between consecutive relative orientations."""
-    n, s = rel_rotvec.shape[:2]
-    r = Rotation.from_rotvec(rel_rotvec.reshape(-1, 3))
-    r = r.as_quat().reshape(n, s, 4)
-    dots = np.abs(np.einsum("nsi,nsi->ns", r[:, :-1], r[:, 1:]))
+    dots = np.abs(np.einsum("nsi,nsi->ns", rel_quat[:, :-1], rel_quat[:, 1:]))
     return 2 * np.arccos(np.clip(dots, 0.0, 1.0))
