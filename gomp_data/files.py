@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import shutil
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -64,3 +67,10 @@ def replace_dir(staging: Path, target: Path) -> None:
         os.replace(target, trash)
     os.replace(staging, target)
     shutil.rmtree(trash, ignore_errors=True)
+
+
+def npy_bytes(array: np.ndarray) -> bytes:
+    """The .npy encoding of an array: no pickles, the same bytes for the same array."""
+    buffer = io.BytesIO()
+    np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
+    return buffer.getvalue()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.errors import ConfigError
 from gomp_data.grasps.annotate import AnnotationParams, annotate
+from gomp_data.references.build import ReferenceParams, build_references
 
 from .stage import Stage, StageContext
 
@@ -36,12 +37,19 @@ def _run_grasps(ctx: StageContext) -> dict:
     return annotate(ctx.inputs["assets"], ctx.out_dir, AnnotationParams.from_dict(params), seed=ctx.seed)
 
 
+def _run_references(ctx: StageContext) -> dict:
+    params = ReferenceParams.from_dict(ctx.params)
+    return build_references(ctx.inputs["assets"], ctx.inputs["grasps"], ctx.out_dir, params)
+
+
 ASSETS = Stage(name="assets", version=1, requires=(), run=_run_assets)
 GRASPS = Stage(name="grasps", version=1, requires=("assets",), run=_run_grasps)
+REFERENCES = Stage(name="references", version=1, requires=("assets", "grasps"), run=_run_references)
 
-STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS)}
+STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS, REFERENCES)}
 """Every stage in pipeline order."""
 
 
 def default_params() -> dict[str, dict]:
-    return {"assets": AssetParams().to_dict(), "grasps": {"sampler": "analytic"} | AnnotationParams().to_dict()}
+    return {"assets": AssetParams().to_dict(), "grasps": {"sampler": "analytic"} | AnnotationParams().to_dict(),
+            "references": ReferenceParams().to_dict()}

@@ -9,7 +9,6 @@ numpy can load them without pickles) plus `summary.json`:
 
 from __future__ import annotations
 
-import io
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from gomp_data.files import atomic_write_bytes, atomic_write_json
+from gomp_data.files import atomic_write_bytes, atomic_write_json, npy_bytes
 from gomp_data.grasps.antipodal import sample_antipodal
 from gomp_data.grasps.trial import GraspTrial, TrialParams, TrialResults
 from gomp_data.gripper import GripperCollider
@@ -69,7 +68,7 @@ def annotate(assets: Path, out_dir: Path, params: AnnotationParams = AnnotationP
         full[free] = values
         arrays[name] = full
     for name in ARRAYS:
-        atomic_write_bytes(Path(out_dir) / f"{name}.npy", _npy_bytes(arrays[name]))
+        atomic_write_bytes(Path(out_dir) / f"{name}.npy", npy_bytes(arrays[name]))
     summary = {
         "object_id": meta["object_id"],
         "sampler": "analytic",
@@ -87,9 +86,3 @@ def annotate(assets: Path, out_dir: Path, params: AnnotationParams = AnnotationP
 def load_grasps(folder: Path) -> dict[str, np.ndarray]:
     """The arrays `annotate` wrote, by name."""
     return {name: np.load(Path(folder) / f"{name}.npy") for name in ARRAYS}
-
-
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buffer = io.BytesIO()
-    np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
-    return buffer.getvalue()

@@ -150,22 +150,23 @@ class GraspTrial:
         shake = lift + int(round(self.params.shake_time / dt))
         return close, lift, shake
 
-    def _initial_states(self, T_obj_grasp: np.ndarray) -> np.ndarray:
-        """Object at the world origin in its own frame, hand at the grasp, fingers open."""
+    def _initial_states(self, T_world_obj: np.ndarray, T_world_grasp: np.ndarray) -> np.ndarray:
+        """Object and hand at their world poses, fingers open."""
         m, d = self.model, self._data[0]
-        states = np.empty((len(T_obj_grasp), mujoco.mj_stateSize(m, STATE_SPEC)))
-        for i, T in enumerate(T_obj_grasp):
+        states = np.empty((len(T_world_obj), mujoco.mj_stateSize(m, STATE_SPEC)))
+        for i, (To, Tg) in enumerate(zip(T_world_obj, T_world_grasp)):
             mujoco.mj_resetData(m, d)
-            d.qpos[self._object_qpos : self._object_qpos + 7] = [0, 0, 0, 1, 0, 0, 0]
-            d.qpos[self._hand_qpos : self._hand_qpos + 3] = T[:3, 3]
-            d.qpos[self._hand_qpos + 3 : self._hand_qpos + 7] = _quat_wxyz(T[:3, :3])
+            d.qpos[self._object_qpos : self._object_qpos + 3] = To[:3, 3]
+            d.qpos[self._object_qpos + 3 : self._object_qpos + 7] = _quat_wxyz(To[:3, :3])
+            d.qpos[self._hand_qpos : self._hand_qpos + 3] = Tg[:3, 3]
+            d.qpos[self._hand_qpos + 3 : self._hand_qpos + 7] = _quat_wxyz(Tg[:3, :3])
             mujoco.mj_getState(m, d, states[i], STATE_SPEC)
         return states
 
-    def _controls(self, T_obj_grasp: np.ndarray) -> np.ndarray:
+    def _controls(self, T_world_grasp: np.ndarray) -> np.ndarray:
         """(N, steps, ncontrol): finger targets and the hand's mocap path."""
         p = self.params
-        n, steps = len(T_obj_grasp), self.steps
+        n, steps = len(T_world_grasp), self.steps
         close, lift, shake = self._phase_steps()
         t = np.arange(steps) * p.timestep
         rise = np.clip((np.arange(steps) - close) / max(lift - close, 1), 0.0, 1.0)
@@ -174,10 +175,10 @@ class GraspTrial:
         phase = 2 * np.pi * p.shake_frequency * (t - lift * p.timestep)
         wobble = np.where(in_shake, np.sin(phase), 0.0)
 
-        y_axis = T_obj_grasp[:, :3, 1]
-        pos = T_obj_grasp[:, None, :3, 3] + height[None, :, None] * np.array([0, 0, 1.0])
+        y_axis = T_world_grasp[:, :3, 1]
+        pos = T_world_grasp[:, None, :3, 3] + height[None, :, None] * np.array([0, 0, 1.0])
         pos = pos + p.shake_amplitude * wobble[None, :, None] * y_axis[:, None, :]
-        base = Rotation.from_matrix(T_obj_grasp[:, :3, :3])
+        base = Rotation.from_matrix(T_world_grasp[:, :3, :3])
         quat = np.empty((n, steps, 4))
         for i in range(n):  # rotation about the gripper's own y axis
             rot = base[i] * Rotation.from_rotvec(np.outer(p.shake_angle * wobble, [0, 1.0, 0]))
@@ -192,21 +193,23 @@ class GraspTrial:
         # mj_setState order follows the mjtState bits: ctrl, mocap_pos, mocap_quat.
         return np.concatenate([ctrl, pos, quat], axis=2)
 
-    def run(self, T_obj_grasp: np.ndarray) -> TrialResults:
-        """Simulate every grasp (N, 4, 4) given in the object frame."""
+    def run(self, T_obj_grasp: np.ndarray, T_world_obj: np.ndarray | None = None) -> TrialResults:
+        """Simulate every grasp (N, 4, 4) given in the object frame, with the object at
+        `T_world_obj` (N, 4, 4; default: its own frame), gravity along world −z."""
         T = np.asarray(T_obj_grasp, dtype=np.float64).reshape(-1, 4, 4)
-        parts = [self._evaluate(self._simulate(T[i : i + CHUNK])) for i in range(0, len(T), CHUNK)]
+        W = np.tile(np.eye(4), (len(T), 1, 1)) if T_world_obj is None else np.asarray(T_world_obj, dtype=np.float64).reshape(-1, 4, 4)
+        parts = [self._evaluate(self._simulate(W[i : i + CHUNK], W[i : i + CHUNK] @ T[i : i + CHUNK])) for i in range(0, len(T), CHUNK)]
         return TrialResults(*(np.concatenate(f) for f in zip(*(vars(p).values() for p in parts))))
 
-    def _simulate(self, T: np.ndarray) -> np.ndarray:
+    def _simulate(self, T_world_obj: np.ndarray, T_world_grasp: np.ndarray) -> np.ndarray:
         """(N, steps, nstate) trajectories: closing without gravity, then lift and shake with it."""
         close = self._phase_steps()[0]
-        controls = self._controls(T)
+        controls = self._controls(T_world_grasp)
+        initial = self._initial_states(T_world_obj, T_world_grasp)
         gravity = self.model.opt.gravity.copy()
         self.model.opt.gravity[:] = 0.0
         try:
-            closing, _ = mujoco.rollout.rollout(self.model, self._data, self._initial_states(T), controls[:, :close],
-                                                control_spec=CONTROL_SPEC)
+            closing, _ = mujoco.rollout.rollout(self.model, self._data, initial, controls[:, :close], control_spec=CONTROL_SPEC)
         finally:
             self.model.opt.gravity[:] = gravity
         rest, _ = mujoco.rollout.rollout(self.model, self._data, closing[:, -1], controls[:, close:], control_spec=CONTROL_SPEC)
