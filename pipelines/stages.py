@@ -39,7 +39,7 @@ def _run_grasps(ctx: StageContext) -> dict:
 
 def _run_references(ctx: StageContext) -> dict:
     params = ReferenceParams.from_dict(ctx.params)
-    return build_references(ctx.inputs["assets"], ctx.inputs["grasps"], ctx.out_dir, params)
+    return build_references(ctx.inputs["assets"], ctx.inputs["grasps"], ctx.out_dir, params, seed=ctx.seed)
 
 
 ASSETS = Stage(name="assets", version=1, requires=(), run=_run_assets)

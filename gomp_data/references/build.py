@@ -64,7 +64,7 @@ def approach_is_free(collider: GripperCollider, T_obj_grasp: np.ndarray, length:
     return free
 
 
-def build_references(assets: Path, grasps: Path, out_dir: Path, params: ReferenceParams = ReferenceParams()) -> dict:
+def build_references(assets: Path, grasps: Path, out_dir: Path, params: ReferenceParams = ReferenceParams(), seed: int = 0) -> dict:
     """Select up to G references for one object; raises NoReference when none survive."""
     meta, mesh, hulls = load_assets(Path(assets))
     labels = load_grasps(Path(grasps))
@@ -84,7 +84,7 @@ def build_references(assets: Path, grasps: Path, out_dir: Path, params: Referenc
     G_settled = G.copy()
     idx = np.flatnonzero(table_ok)
     if len(idx):
-        s = Settler(Path(assets) / "object.xml", params.settle).settle(T_ref[idx])
+        s = Settler(Path(assets) / "object.xml", params.settle).settle(T_ref[idx], seed=seed)
         settled_T[idx], drift_m[idx], drift_rad[idx], linvel[idx], angvel[idx], stable[idx] = (
             s.T_world_obj, s.drift_m, s.drift_rad, s.linvel, s.angvel, s.stable)
     idx = np.flatnonzero(stable)

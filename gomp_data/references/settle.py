@@ -22,6 +22,9 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 class SettleParams:
     table_friction: float = 0.5
     drop_height: float = 0.003
+    nudge: float = 0.3
+    """rad/s of random spin at the drop, so an object balanced on an edge or a point (an unstable
+    equilibrium that a perfect simulation would keep forever) falls over instead of passing."""
     duration: float = 2.0
     timestep: float = 0.002
     max_drift_m: float = 0.05
@@ -75,16 +78,20 @@ class Settler:
         threads = params.threads or int(os.environ.get("GOMP_DATA_THREADS", 0)) or os.cpu_count() or 1
         self._data = [mujoco.MjData(self.model) for _ in range(threads)]
 
-    def settle(self, T_world_obj: np.ndarray) -> Settled:
-        """Drop every pose (N, 4, 4) from `drop_height` above it and compare where it rests."""
+    def settle(self, T_world_obj: np.ndarray, seed: int = 0) -> Settled:
+        """Drop every pose (N, 4, 4) from `drop_height` above it, with a small random spin, and
+        compare where it rests."""
         m, d, p = self.model, self._data[0], self.params
         T_ref = np.asarray(T_world_obj, dtype=np.float64).reshape(-1, 4, 4)
         start = T_ref.copy()
         start[:, 2, 3] += p.drop_height
         states = np.empty((len(start), mujoco.mj_stateSize(m, STATE_SPEC)))
+        spin = np.random.default_rng(seed).normal(size=(len(start), 3))
+        spin *= p.nudge / np.linalg.norm(spin, axis=1, keepdims=True)
         for i, q in enumerate(poses_to_qpos(start)):
             mujoco.mj_resetData(m, d)
             d.qpos[:7] = q
+            d.qvel[3:6] = spin[i]
             mujoco.mj_getState(m, d, states[i], STATE_SPEC)
         steps = int(round(p.duration / p.timestep))
         traj, _ = mujoco.rollout.rollout(m, self._data, states, nstep=steps)
