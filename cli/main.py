@@ -78,6 +78,8 @@ def build(
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun stages that failed with the same inputs."),
     grasp_sampler: str = typer.Option("analytic", "--grasp-sampler", help="Grasp candidates: analytic (antipodal)."),
     grasp_candidates: int = typer.Option(2000, "--grasp-candidates", min=1, help="Collision-free grasp candidates per object."),
+    num_references: int = typer.Option(10, "--num-references", min=1, help="References (G) kept per object."),
+    table_friction: float = typer.Option(0.5, "--table-friction", min=0.0, help="Table friction for settling."),
 ) -> None:
     """Run the pipeline's stages for every object of a source."""
     from gomp_data.datasets import open_source
@@ -92,6 +94,8 @@ def build(
         params = default_params()
         params["assets"].update(units=units, density=density)
         params["grasps"].update(sampler=grasp_sampler, candidates=grasp_candidates)
+        params["references"].update(num_references=num_references)
+        params["references"]["settle"].update(table_friction=table_friction)
         config = BuildConfig(out=out, stages=resolve_stages(_split(stages)), params=params, seed=seed, retry_failed=retry_failed)
         with _BuildProgress() as progress:
             outcomes = run_build(source, config, LocalExecutor(workers), only=_split(only) or None, on_event=progress.event)

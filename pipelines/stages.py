@@ -43,7 +43,7 @@ def _run_references(ctx: StageContext) -> dict:
 
 
 ASSETS = Stage(name="assets", version=1, requires=(), run=_run_assets)
-GRASPS = Stage(name="grasps", version=1, requires=("assets",), run=_run_grasps)
+GRASPS = Stage(name="grasps", version=2, requires=("assets",), run=_run_grasps)
 REFERENCES = Stage(name="references", version=1, requires=("assets", "grasps"), run=_run_references)
 
 STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS, REFERENCES)}

@@ -95,6 +95,13 @@ def test_heavier_box_fails_more_trials(box_trials, tmp_path):
     assert heavy.success.mean() < light.success.mean() - 0.1
 
 
+def test_an_object_wider_than_the_stroke_has_no_candidates_and_no_trials(tmp_path):
+    out, mesh, hulls = box_assets(tmp_path, (0.1, 0.1, 0.1), 0.3, name="wide")
+    c = sample_antipodal(mesh, GripperCollider(hulls), 50, np.random.default_rng(3), max_rounds=3)
+    assert len(c.collision_free().width) == 0
+    assert len(GraspTrial(out / "object.xml").run(c.collision_free().T_obj_grasp).success) == 0
+
+
 def test_small_cube_succeeds_from_every_collision_free_candidate(tmp_path):
     out, mesh, hulls = box_assets(tmp_path, (0.02, 0.02, 0.02), 0.02, name="cube")
     c = sample_antipodal(mesh, GripperCollider(hulls), 100, np.random.default_rng(2)).collision_free()

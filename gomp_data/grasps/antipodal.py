@@ -15,8 +15,9 @@ import trimesh
 
 from gomp_data.gripper import MAX_OPENING, TCP_Z, GripperCollider
 
-DEPTHS = (0.0, 0.01, 0.02)
-"""How far the contact sits below the TCP along the fingers (m): tip-side to mid-pad."""
+DEPTHS = (-0.006, 0.0, 0.01, 0.02)
+"""How far the contact sits below the TCP along the fingers (m), from 2.8 mm short of the
+fingertips (needed to pick thin objects lying flat with the tips clear of the table) to mid-pad."""
 
 
 @dataclass

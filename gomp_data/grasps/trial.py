@@ -199,6 +199,8 @@ class GraspTrial:
         T = np.asarray(T_obj_grasp, dtype=np.float64).reshape(-1, 4, 4)
         W = np.tile(np.eye(4), (len(T), 1, 1)) if T_world_obj is None else np.asarray(T_world_obj, dtype=np.float64).reshape(-1, 4, 4)
         parts = [self._evaluate(self._simulate(W[i : i + CHUNK], W[i : i + CHUNK] @ T[i : i + CHUNK])) for i in range(0, len(T), CHUNK)]
+        if not parts:
+            return TrialResults(np.zeros(0, dtype=bool), *(np.zeros(0) for _ in range(5)))
         return TrialResults(*(np.concatenate(f) for f in zip(*(vars(p).values() for p in parts))))
 
     def _simulate(self, T_world_obj: np.ndarray, T_world_grasp: np.ndarray) -> np.ndarray:
