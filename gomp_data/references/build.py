@@ -6,6 +6,7 @@ candidate, the arrays of each check in `candidates/*.npy`.
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -64,65 +65,99 @@ def approach_is_free(collider: GripperCollider, T_obj_grasp: np.ndarray, length:
     return free
 
 
-def build_references(assets: Path, grasps: Path, out_dir: Path, params: ReferenceParams = ReferenceParams(), seed: int = 0) -> dict:
-    """Select up to G references for one object; raises NoReference when none survive."""
-    meta, mesh, hulls = load_assets(Path(assets))
-    labels = load_grasps(Path(grasps))
-    keypoints = np.asarray(meta["keypoints"])
+@dataclass
+class Checks:
+    """Every candidate's path through the checks, written to candidates/*.npy."""
+
+    grasp_index: np.ndarray
+    T_ref_initial: np.ndarray
+    table_ok: np.ndarray
+    T_world_obj: np.ndarray
+    drift_m: np.ndarray
+    drift_rad: np.ndarray
+    linvel: np.ndarray
+    angvel: np.ndarray
+    stable: np.ndarray
+    T_obj_grasp: np.ndarray
+    regrasp_ok: np.ndarray
+
+    def counts(self) -> dict:
+        return {"candidates": len(self.grasp_index), "table_ok": int(self.table_ok.sum()),
+                "settled": int(self.stable.sum()), "regrasp_ok": int(self.regrasp_ok.sum())}
+
+
+def _best_grasps(labels: dict[str, np.ndarray], limit: int) -> np.ndarray:
+    """Indices of the successful grasps, best score first."""
     order = np.argsort(-labels["score"], kind="stable")
-    order = order[labels["success"][order]][: params.max_candidates]
+    return order[labels["success"][order]][:limit]
+
+
+def run_checks(assets: Path, grasps: Path, params: ReferenceParams, seed: int) -> Checks:
+    """Invert the best grasps, then table check → settling → re-grasp, each on the survivors."""
+    _, mesh, hulls = load_assets(Path(assets))
+    labels = load_grasps(Path(grasps))
+    order = _best_grasps(labels, params.max_candidates)
     G = labels["T_obj_grasp"][order]
-
-    T_ref = rest_on_table(invert_grasps(G, params.home), mesh.vertices)
-    collider = GripperCollider(hulls)
-    table_ok = (lowest_gripper_point(T_ref @ G) >= params.clearance) & approach_is_free(collider, G, params.pregrasp, params.approach_step)
-
     n = len(G)
-    settled_T = np.tile(np.eye(4), (n, 1, 1))
-    drift_m, drift_rad, linvel, angvel = (np.full(n, np.nan) for _ in range(4))
-    stable, regrasp = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-    G_settled = G.copy()
+    T_ref = rest_on_table(invert_grasps(G, params.home), mesh.vertices)
+    table_ok = (lowest_gripper_point(T_ref @ G) >= params.clearance) & approach_is_free(
+        GripperCollider(hulls), G, params.pregrasp, params.approach_step)
+    checks = Checks(order, T_ref, table_ok, np.tile(np.eye(4), (n, 1, 1)), *(np.full(n, np.nan) for _ in range(4)),
+                    np.zeros(n, dtype=bool), G.copy(), np.zeros(n, dtype=bool))
+    xml = Path(assets) / "object.xml"
     idx = np.flatnonzero(table_ok)
     if len(idx):
-        s = Settler(Path(assets) / "object.xml", params.settle).settle(T_ref[idx], seed=seed)
-        settled_T[idx], drift_m[idx], drift_rad[idx], linvel[idx], angvel[idx], stable[idx] = (
-            s.T_world_obj, s.drift_m, s.drift_rad, s.linvel, s.angvel, s.stable)
-    idx = np.flatnonzero(stable)
+        s = Settler(xml, params.settle).settle(T_ref[idx], seed=seed)
+        for name in ("T_world_obj", "drift_m", "drift_rad", "linvel", "angvel", "stable"):
+            getattr(checks, name)[idx] = getattr(s, name)
+    idx = np.flatnonzero(checks.stable)
     if len(idx):
-        top_down = nearest_top_down(settled_T[idx] @ G[idx])
-        G_settled[idx] = np.linalg.inv(settled_T[idx]) @ top_down
-        clear = lowest_gripper_point(top_down) >= params.clearance
-        trial = GraspTrial(Path(assets) / "object.xml", params.trial).run(G_settled[idx], T_world_obj=settled_T[idx])
-        regrasp[idx] = trial.success & clear
+        settled = checks.T_world_obj[idx]
+        top_down = nearest_top_down(settled @ G[idx])
+        checks.T_obj_grasp[idx] = np.linalg.inv(settled) @ top_down
+        trial = GraspTrial(xml, params.trial).run(checks.T_obj_grasp[idx], T_world_obj=settled)
+        checks.regrasp_ok[idx] = trial.success & (lowest_gripper_point(top_down) >= params.clearance)
+    return checks
 
-    valid = np.flatnonzero(regrasp)
-    settle_D = keypoint_distance(T_ref, settled_T, keypoints)
-    counts = {"candidates": int(n), "table_ok": int(table_ok.sum()), "settled": int(stable.sum()), "regrasp_ok": int(regrasp.sum())}
-    arrays = {"grasp_index": order, "T_ref_initial": T_ref, "table_ok": table_ok, "T_world_obj": settled_T, "drift_m": drift_m,
-              "drift_rad": drift_rad, "linvel": linvel, "angvel": angvel, "stable": stable, "T_obj_grasp": G_settled, "regrasp_ok": regrasp}
-    for name, values in arrays.items():
-        atomic_write_bytes(Path(out_dir) / "candidates" / f"{name}.npy", npy_bytes(values))
-    if not len(valid):
+
+def select(checks: Checks, keypoints: np.ndarray, params: ReferenceParams) -> tuple[np.ndarray, int]:
+    """Up to G valid candidates: duplicates (D < radius) merged, then farthest-point sampling in D
+    from the one that moved least while settling. Also returns the number of unique poses."""
+    valid = np.flatnonzero(checks.regrasp_ok)
+    moved = keypoint_distance(checks.T_ref_initial, checks.T_world_obj, keypoints)
+    by_stability = valid[np.argsort(moved[valid], kind="stable")]
+    unique = deduplicate(checks.T_world_obj, by_stability, keypoints, params.duplicate_radius)
+    return unique[farthest_point(checks.T_world_obj[unique], params.num_references, keypoints)], len(unique)
+
+
+def _reference(checks: Checks, i: int) -> dict:
+    return {
+        "T_world_obj": checks.T_world_obj[i].tolist(),
+        "T_obj_grasp": checks.T_obj_grasp[i].tolist(),
+        "T_world_grasp": (checks.T_world_obj[i] @ checks.T_obj_grasp[i]).tolist(),
+        "drift_m": float(checks.drift_m[i]),
+        "drift_rad": float(checks.drift_rad[i]),
+        "linvel": float(checks.linvel[i]),
+        "angvel": float(checks.angvel[i]),
+        "trial_success": bool(checks.regrasp_ok[i]),
+        "candidate": int(i),
+    }
+
+
+def build_references(assets: Path, grasps: Path, out_dir: Path, params: ReferenceParams = ReferenceParams(), seed: int = 0) -> dict:
+    """Select up to G references for one object; raises NoReference when none survive."""
+    meta = json.loads((Path(assets) / "meta.json").read_text())
+    checks = run_checks(assets, grasps, params, seed)
+    counts = checks.counts()
+    if counts["candidates"] == 0:
+        raise NoReference("no successful grasp to invert: the grasps stage found none (object wider than the stroke?)")
+    if counts["regrasp_ok"] == 0:
         raise NoReference(f"no graspable resting pose: {counts}")
-
-    by_stability = valid[np.argsort(settle_D[valid], kind="stable")]
-    unique = deduplicate(settled_T, by_stability, keypoints, params.duplicate_radius)
-    picked = unique[farthest_point(settled_T[unique], params.num_references, keypoints)]
-    references = [
-        {
-            "T_world_obj": settled_T[i].tolist(),
-            "T_obj_grasp": G_settled[i].tolist(),
-            "T_world_grasp": (settled_T[i] @ G_settled[i]).tolist(),
-            "drift_m": float(drift_m[i]),
-            "drift_rad": float(drift_rad[i]),
-            "linvel": float(linvel[i]),
-            "angvel": float(angvel[i]),
-            "trial_success": bool(regrasp[i]),
-            "candidate": int(i),
-        }
-        for i in picked
-    ]
-    summary = counts | {"unique": int(len(unique)), "kept": len(references), "requested": params.num_references,
+    for name, values in vars(checks).items():
+        atomic_write_bytes(Path(out_dir) / "candidates" / f"{name}.npy", npy_bytes(values))
+    picked, unique = select(checks, np.asarray(meta["keypoints"]), params)
+    references = [_reference(checks, int(i)) for i in picked]
+    summary = counts | {"unique": unique, "kept": len(references), "requested": params.num_references,
                         "fewer_than_requested": len(references) < params.num_references}
     atomic_write_json(Path(out_dir) / "references.json", {
         "table_friction": params.settle.table_friction,
