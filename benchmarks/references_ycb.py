@@ -25,7 +25,8 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from gomp_data.references.inversion import rest_on_table
-from gomp_data.references.settle import Settler, poses_to_qpos
+from gomp_data.references.settle import Settler
+from gomp_data.simulation import poses_to_qpos
 
 
 def resimulate(xml: Path, refs: list[dict], friction: float) -> list[bool]:

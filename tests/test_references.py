@@ -15,7 +15,8 @@ from scipy.spatial.transform import Rotation
 
 from gomp_data.references.inversion import DEFAULT_HOME, invert_grasps, lowest_gripper_point, nearest_top_down, rest_on_table
 from gomp_data.references.select import deduplicate, farthest_point, keypoint_distance
-from gomp_data.references.settle import Settler, poses_to_qpos
+from gomp_data.references.settle import Settler
+from gomp_data.simulation import poses_to_qpos
 
 EXE = str(Path(sys.executable).with_name("gomp-data"))
 

@@ -14,7 +14,6 @@ two calls: closing without gravity, then the rest from the closed states.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from gomp_data import gripper
+from gomp_data.simulation import poses_to_qpos, thread_data
 
 FINGER_JOINTS = ("finger_left", "finger_right")
 STIFF_SOLREF = (0.004, 1.0)
@@ -57,8 +57,7 @@ class TrialParams:
     solver_iterations: int = 20
     """Newton iterations per step: MuJoCo's 100 gave the same success rate on 400 pitcher trials, 20% slower."""
     threads: int = 0
-    """MuJoCo threads; 0 means $GOMP_DATA_THREADS (1 inside a build's worker processes, where
-    the pool is the parallelism) or else one per core."""
+    """MuJoCo threads; 0: see `gomp_data.simulation.thread_data`."""
 
     @property
     def duration(self) -> float:
@@ -129,8 +128,7 @@ class GraspTrial:
     def __init__(self, object_xml: str | Path, params: TrialParams = TrialParams()) -> None:
         self.params = params
         self.model = build_model(object_xml, params)
-        threads = params.threads or int(os.environ.get("GOMP_DATA_THREADS", 0)) or os.cpu_count() or 1
-        self._data = [mujoco.MjData(self.model) for _ in range(threads)]
+        self._data = thread_data(self.model, params.threads)
         m = self.model
         self._object_body = 1
         self._object_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self._object_body and m.geom_contype[g]}
@@ -154,12 +152,10 @@ class GraspTrial:
         """Object and hand at their world poses, fingers open."""
         m, d = self.model, self._data[0]
         states = np.empty((len(T_world_obj), mujoco.mj_stateSize(m, STATE_SPEC)))
-        for i, (To, Tg) in enumerate(zip(T_world_obj, T_world_grasp)):
+        for i, (qo, qg) in enumerate(zip(poses_to_qpos(T_world_obj), poses_to_qpos(T_world_grasp))):
             mujoco.mj_resetData(m, d)
-            d.qpos[self._object_qpos : self._object_qpos + 3] = To[:3, 3]
-            d.qpos[self._object_qpos + 3 : self._object_qpos + 7] = _quat_wxyz(To[:3, :3])
-            d.qpos[self._hand_qpos : self._hand_qpos + 3] = Tg[:3, 3]
-            d.qpos[self._hand_qpos + 3 : self._hand_qpos + 7] = _quat_wxyz(Tg[:3, :3])
+            d.qpos[self._object_qpos : self._object_qpos + 7] = qo
+            d.qpos[self._hand_qpos : self._hand_qpos + 7] = qg
             mujoco.mj_getState(m, d, states[i], STATE_SPEC)
         return states
 
@@ -248,10 +244,6 @@ class GraspTrial:
                 if finger in pair and pair & self._object_geoms:
                     touching.add(k)
         return len(touching) == 2
-
-
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    return Rotation.from_matrix(R).as_quat()[[3, 0, 1, 2]]
 
 
 def _relative_pose(qpos: np.ndarray, hand: int, obj: int) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,6 @@ simulated in parallel through `mujoco.rollout` on MuJoCo's threads.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +13,8 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from gomp_data.simulation import poses_to_qpos, qpos_to_poses, thread_data
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -59,24 +60,11 @@ def table_model(object_xml: str | Path, params: SettleParams = SettleParams()) -
     return spec.compile()
 
 
-def poses_to_qpos(T: np.ndarray) -> np.ndarray:
-    quat = Rotation.from_matrix(T[:, :3, :3]).as_quat()[:, [3, 0, 1, 2]]
-    return np.concatenate([T[:, :3, 3], quat], axis=1)
-
-
-def qpos_to_poses(qpos: np.ndarray) -> np.ndarray:
-    T = np.tile(np.eye(4), (len(qpos), 1, 1))
-    T[:, :3, :3] = Rotation.from_quat(qpos[:, [4, 5, 6, 3]]).as_matrix()
-    T[:, :3, 3] = qpos[:, :3]
-    return T
-
-
 class Settler:
     def __init__(self, object_xml: str | Path, params: SettleParams = SettleParams()) -> None:
         self.params = params
         self.model = table_model(object_xml, params)
-        threads = params.threads or int(os.environ.get("GOMP_DATA_THREADS", 0)) or os.cpu_count() or 1
-        self._data = [mujoco.MjData(self.model) for _ in range(threads)]
+        self._data = thread_data(self.model, params.threads)
 
     def settle(self, T_world_obj: np.ndarray, seed: int = 0) -> Settled:
         """Drop every pose (N, 4, 4) from `drop_height` above it, with a small random spin, and
