@@ -61,6 +61,8 @@ def table_model(object_xml: str | Path, params: SettleParams = SettleParams()) -
 
 
 class Settler:
+    """Settles batches of poses of one object; the table model and per-thread data are reused."""
+
     def __init__(self, object_xml: str | Path, params: SettleParams = SettleParams()) -> None:
         self.params = params
         self.model = table_model(object_xml, params)
