@@ -22,5 +22,10 @@ class DecompositionError(GompDataError):
     """Convex decomposition could not meet its hull budget and fidelity target."""
 
 
+class Rejected(GompDataError):
+    """The object was processed correctly but a stage has nothing to give for it (no graspable
+    resting pose, say): reported with its reason, not counted as a failed build."""
+
+
 class ConfigError(GompDataError):
     """A usage or configuration problem; the CLI exits 2 for it."""

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gomp_data.errors import GompDataError
+from gomp_data.errors import Rejected
 from gomp_data.files import atomic_write_bytes, atomic_write_json, npy_bytes
 from gomp_data.grasps.annotate import load_assets, load_grasps
 from gomp_data.grasps.trial import GraspTrial, TrialParams
@@ -22,7 +22,7 @@ from gomp_data.references.select import deduplicate, farthest_point, keypoint_di
 from gomp_data.references.settle import SettleParams, Settler
 
 
-class NoReference(GompDataError):
+class NoReference(Rejected):
     """No candidate survived the checks: the object has no graspable resting pose here."""
 
 
