@@ -19,10 +19,13 @@ from pathlib import Path
 
 from gomp_data import __version__
 from gomp_data.datasets import ObjectSource, ObjectSpec
-from gomp_data.errors import ConfigError, GompDataError, ObjectUnavailable, SourceError
+from gomp_data.errors import ConfigError, GompDataError, ObjectUnavailable, Rejected, SourceError
 from gomp_data.files import atomic_write_json, canonical_json, replace_dir, sha256_bytes, sha256_file
 
+from gomp_data.shards.writer import Row
+
 from .executors import Executor
+from .graspsets import write_graspsets
 from .lock import BuildLock
 from .stage import StageContext, cache_key, derive_seed
 from .stages import STAGES
@@ -34,7 +37,8 @@ RECORD_SCHEMA = 1
 class StageOutcome:
     stage: str
     status: str
-    """done (ran now), cached (record matched), failed, or blocked (a required stage failed)."""
+    """done (ran now), cached (record matched), failed, rejected (see errors.Rejected), or blocked
+    (a required stage failed or rejected the object)."""
     seconds: float = 0.0
     error: dict | None = None
     summary: dict = field(default_factory=dict)
@@ -48,6 +52,16 @@ class ObjectOutcome:
     @property
     def ok(self) -> bool:
         return all(s.status in ("done", "cached") for s in self.stages)
+
+    @property
+    def failed(self) -> bool:
+        """An error, as opposed to a rejection: what makes the build exit 1."""
+        return any(s.status == "failed" for s in self.stages)
+
+    @property
+    def stopped_at(self) -> StageOutcome | None:
+        """The stage that failed or rejected the object, if any."""
+        return next((s for s in self.stages if s.status in ("failed", "rejected")), None)
 
     @property
     def seconds(self) -> float:
@@ -64,6 +78,7 @@ class BuildConfig:
     params: dict[str, dict]
     seed: int = 0
     retry_failed: bool = False
+    objects_per_shard: int = 64
 
 
 def resolve_stages(names: Iterable[str]) -> tuple[str, ...]:
@@ -140,7 +155,8 @@ def _run_stage(spec: ObjectSpec, name: str, config: BuildConfig, key: str, seed:
         record["files"] = _file_table(obj / name)
     except Exception as e:  # every failure is recorded; the build goes on with other objects
         shutil.rmtree(staging, ignore_errors=True)
-        outcome = StageOutcome(name, "failed", time.perf_counter() - start, error=_error(e))
+        status = "rejected" if isinstance(e, Rejected) else "failed"
+        outcome = StageOutcome(name, status, time.perf_counter() - start, error=_error(e))
     record.update(
         {
             "schema": RECORD_SCHEMA,
@@ -151,7 +167,7 @@ def _run_stage(spec: ObjectSpec, name: str, config: BuildConfig, key: str, seed:
             "params": config.params.get(name, {}),
             "seed": seed,
             "inputs": sorted(inputs),
-            "outcome": "ok" if outcome.status == "done" else "failed",
+            "outcome": "ok" if outcome.status == "done" else outcome.status,
             "error": outcome.error,
             "seconds": outcome.seconds,
             "summary": outcome.summary,
@@ -171,7 +187,7 @@ def run_object(spec: ObjectSpec, config: BuildConfig) -> ObjectOutcome:
     for name in config.stages:
         stage = STAGES[name]
         if any(keys.get(dep) is None for dep in stage.requires):
-            outcomes.append(StageOutcome(name, "blocked", error={"type": "Blocked", "message": "a required stage failed"}))
+            outcomes.append(StageOutcome(name, "blocked", error={"type": "Blocked", "message": "a required stage did not succeed"}))
             keys[name] = None
             continue
         upstream = {dep: keys[dep] for dep in (stage.requires or ("source",))}
@@ -184,11 +200,12 @@ def run_object(spec: ObjectSpec, config: BuildConfig) -> ObjectOutcome:
             and record.get("cache_key") == key
             and (
                 (record["outcome"] == "ok" and _artifacts_intact(folder, record.get("files", {})))
+                or record["outcome"] == "rejected"
                 or (record["outcome"] == "failed" and not config.retry_failed)
             )
         )
         if reuse:
-            status = "cached" if record["outcome"] == "ok" else "failed"
+            status = "cached" if record["outcome"] == "ok" else record["outcome"]
             outcome = StageOutcome(name, status, 0.0, error=record.get("error"), summary=record.get("summary", {}))
         else:
             inputs = {dep: object_dir(config.out, spec.object_id) / dep for dep in stage.requires}
@@ -201,7 +218,7 @@ def run_object(spec: ObjectSpec, config: BuildConfig) -> ObjectOutcome:
 def library_versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
-    names = ("numpy", "trimesh", "manifold3d", "coacd", "mujoco", "usd-core", "scipy")
+    names = ("numpy", "trimesh", "manifold3d", "coacd", "mujoco", "usd-core", "scipy", "pyarrow")
     found = {}
     for name in names:
         try:
@@ -225,7 +242,8 @@ def build(
 
     Objects are fetched in the driver (downloads report progress) and handed to the executor as
     they arrive; an object whose fetch fails is recorded as failed in the `fetch` stage, one the
-    server or mirror does not have is reported as unavailable and is not a failure.
+    server or mirror does not have is reported as unavailable and is not a failure. When the
+    `shards` stage is built, the shards and the manifest are written last.
     """
     emit = on_event or (lambda *a, **k: None)
     entries = source.entries()
@@ -239,6 +257,7 @@ def build(
         atomic_write_json(Path(config.out) / "build.json", build_record(source, config))
         emit("start", total=sum(e.available for e in entries), unavailable=[e for e in entries if not e.available])
         outcomes: list[ObjectOutcome] = []
+        unavailable = {e.object_id: e.reason for e in entries if not e.available}
 
         def specs():
             for entry in entries:
@@ -247,6 +266,7 @@ def build(
                 try:
                     yield source.fetch(entry.object_id, progress=lambda done, total, i=entry.object_id: emit("download", object_id=i, done=done, total=total))
                 except ObjectUnavailable as e:
+                    unavailable[entry.object_id] = str(e)
                     emit("unavailable", object_id=entry.object_id, reason=str(e))
                 except SourceError as e:
                     failed = ObjectOutcome(entry.object_id, [StageOutcome("fetch", "failed", error=_error(e))])
@@ -256,7 +276,14 @@ def build(
         for outcome in executor.map_unordered(run_object, specs(), config):
             outcomes.append(outcome)
             emit("object", outcome=outcome)
-    return sorted(outcomes, key=lambda o: o.object_id)
+        outcomes.sort(key=lambda o: o.object_id)
+        if "shards" in config.stages:
+            rows = [Row(o.object_id, object_dir(config.out, o.object_id) / "shards",
+                        read_record(record_path(config.out, o.object_id, "shards"))["cache_key"]) for o in outcomes if o.ok]
+            emit("shards", rows=len(rows))
+            write_graspsets(config.out, build_record(source, config), outcomes, unavailable, rows, config.objects_per_shard,
+                            library_versions())
+    return outcomes
 
 
 def build_record(source: ObjectSource, config: BuildConfig) -> dict:

@@ -1,0 +1,87 @@
+"""One object's shard row, assembled from its assets, grasps and references artifacts.
+
+The row is written per object (as a one-row Parquet table) by the `shards` stage on a worker,
+so the driver only concatenates rows: the surface samples and array conversions scale out with
+the objects.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import trimesh
+
+from gomp_data.grasps.annotate import load_grasps
+from gomp_data.shards.schema import OBSERVATION_POINTS, SCHEMA, SURFACE_POINTS
+
+ROW_FILE = "row.parquet"
+
+
+def surface_samples(mesh: trimesh.Trimesh, seed: int) -> dict[str, np.ndarray]:
+    """Area-uniform surface points with their face normals, and an independent observation sample."""
+    points, faces = trimesh.sample.sample_surface(mesh, SURFACE_POINTS, seed=seed)
+    observation, _ = trimesh.sample.sample_surface(mesh, OBSERVATION_POINTS, seed=seed + 1)
+    return {"surface_points": points, "surface_normals": mesh.face_normals[faces], "observation_points": observation}
+
+
+def _column(field: pa.Field, value) -> pa.Array:
+    """A one-row column from a numpy value, flattening fixed arrays and per-item entries."""
+    kind = field.type
+    if pa.types.is_fixed_size_list(kind):
+        flat = np.asarray(value, dtype=np.float32).ravel()
+        return pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), type=kind)
+    if pa.types.is_list(kind) and kind.value_type != pa.string():
+        flat = pa.array(np.asarray(value).ravel(), kind.value_type)
+        return pa.ListArray.from_arrays(pa.array([0, len(flat)], pa.int32()), flat, type=kind)
+    return pa.array([value], kind)
+
+
+def object_row(assets: Path, grasps: Path, references: Path, rel_root: str, seed: int) -> pa.Table:
+    """The row of one object; `rel_root` is the object's folder relative to the build folder."""
+    meta = json.loads((Path(assets) / "meta.json").read_text())
+    refs = json.loads((Path(references) / "references.json").read_text())
+    labels = load_grasps(Path(grasps))
+    sampler = json.loads((Path(grasps) / "summary.json").read_text())["sampler"]
+    mesh = trimesh.load(Path(assets) / "mesh.obj", force="mesh", process=False)
+    free = ~labels["collision"]
+    reference = {k: np.asarray([r[k] for r in refs["references"]]) for k in refs["references"][0]}
+    values = {
+        "object_id": meta["object_id"],
+        "source": meta["source"].get("source", "unknown"),
+        "provenance": json.dumps(meta["source"], sort_keys=True),
+        "source_mesh_sha256": meta["source_mesh_sha256"],
+        "mesh_sha256": meta["mesh_sha256"],
+        "scale": meta["units_scale"],
+        "mass": meta["mass"],
+        "mass_source": meta["mass_source"],
+        "com_in_source_frame": meta["com_in_source_frame"],
+        "inertia": meta["inertia"],
+        "bbox_min": meta["bbox_min"],
+        "bbox_max": meta["bbox_max"],
+        "keypoints": meta["keypoints"],
+        **surface_samples(mesh, seed),
+        "grasp_sampler": sampler,
+        **{f"grasp_{name}": labels[name][free] for name in ("T_obj_grasp", "width", "success", "score", "closing_linear",
+                                                              "closing_angular", "shaking_linear", "shaking_angular", "final_opening")},
+        **{f"ref_{name}": reference[name] for name in ("T_world_obj", "T_obj_grasp", "T_world_grasp", "drift_m", "drift_rad",
+                                                         "linvel", "angvel", "trial_success")},
+        "home": refs["home"],
+        "table_friction": refs["table_friction"],
+        "object_xml": f"{rel_root}/assets/object.xml",
+        "object_usd": f"{rel_root}/assets/object.usd",
+        "mesh_obj": f"{rel_root}/assets/mesh.obj",
+        "hulls": [f"{rel_root}/assets/{h}" for h in meta["hull_files"]],
+    }
+    return pa.Table.from_arrays([_column(f, values[f.name]) for f in SCHEMA], schema=SCHEMA)
+
+
+def write_row(table: pa.Table, out_dir: Path) -> None:
+    pq.write_table(table, Path(out_dir) / ROW_FILE, compression="zstd")
+
+
+def read_row(folder: Path) -> pa.Table:
+    return pq.read_table(Path(folder) / ROW_FILE, schema=SCHEMA)
