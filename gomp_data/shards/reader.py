@@ -1,0 +1,133 @@
+"""Read a build's graspable sets from a local folder or any fsspec URL (s3://, gs://, memory://).
+
+Records are dicts of numpy arrays shaped as the schema's field metadata says, built per row
+group by slicing whole columns, so reading costs little more than Parquet decoding.
+"""
+
+from __future__ import annotations
+
+import json
+import posixpath
+from collections.abc import Iterator, Sequence
+
+import fsspec
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from gomp_data.errors import GompDataError
+from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION, shape
+from gomp_data.shards.writer import MANIFEST
+
+Record = dict
+
+
+class ShardError(GompDataError):
+    """A build folder without a readable manifest, or with a schema this code does not know."""
+
+
+def _fixed(dims: list):
+    return lambda array, n: list(array.flatten().to_numpy().reshape(n, *dims))
+
+
+def _per_item(dims: list):
+    item = int(np.prod(dims[1:]))
+
+    def convert(array: pa.ListArray, n: int) -> list:
+        offsets = array.offsets.to_numpy()
+        offsets = (offsets - offsets[0]) // item
+        values = array.flatten().to_numpy(zero_copy_only=False).reshape(-1, *dims[1:])
+        return [values[offsets[i]:offsets[i + 1]] for i in range(n)]
+
+    return convert
+
+
+def _converter(field: pa.Field):
+    """How a column becomes one value per row: numpy views of the flat buffers for arrays."""
+    kind = field.type
+    if pa.types.is_fixed_size_list(kind):
+        return _fixed(shape(field))
+    if pa.types.is_list(kind) and kind.value_type != pa.string():
+        return _per_item(shape(field))
+    if pa.types.is_floating(kind):
+        return lambda array, n: list(array.to_numpy())
+    return lambda array, n: array.to_pylist()
+
+
+CONVERTERS = {field.name: _converter(field) for field in SCHEMA}
+
+
+def table_records(table: pa.Table) -> Iterator[Record]:
+    """Rows of a shard table as records (numpy arrays for array columns)."""
+    names, n = table.column_names, table.num_rows
+    columns = [CONVERTERS[name](table.column(name).combine_chunks(), n) for name in names]
+    for values in zip(*columns):
+        yield dict(zip(names, values))
+
+
+class GraspSets:
+    """A built dataset: its manifest and shards. `len()` is the number of object records."""
+
+    def __init__(self, url: str, storage_options: dict | None = None) -> None:
+        self.fs, self.root = fsspec.core.url_to_fs(str(url), **(storage_options or {}))
+        try:
+            with self.fs.open(posixpath.join(self.root, MANIFEST), "rb") as f:
+                self.manifest = json.load(f)
+        except (OSError, ValueError) as e:
+            raise ShardError(f"{url}: no readable {MANIFEST} ({e}); is this a gomp-data build folder?") from e
+        version = self.manifest.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise ShardError(f"{url}: shard schema version {version}, this code reads version {SCHEMA_VERSION}")
+
+    @property
+    def shards(self) -> list[dict]:
+        return self.manifest["shards"]
+
+    @property
+    def object_ids(self) -> list[str]:
+        return [i for s in self.shards for i in s["objects"]]
+
+    def __len__(self) -> int:
+        return sum(s["rows"] for s in self.shards)
+
+    def parquet(self, shard: int) -> pq.ParquetFile:
+        return pq.ParquetFile(self.fs.open(posixpath.join(self.root, self.shards[shard]["path"]), "rb"))
+
+    def units(self) -> list[tuple[int, int]]:
+        """Every (shard, row group): the pieces readers divide among workers."""
+        return [(i, g) for i, s in enumerate(self.shards) for g in range(s["row_groups"])]
+
+    def read_unit(self, shard: int, row_group: int, columns: Sequence[str] | None = None) -> pa.Table:
+        return self.parquet(shard).read_row_group(row_group, columns=list(columns) if columns else None)
+
+    def records(self, units: Sequence[tuple[int, int]] | None = None, columns: Sequence[str] | None = None) -> Iterator[Record]:
+        """Records of the given units (all by default), in order."""
+        files: dict[int, pq.ParquetFile] = {}
+        for shard, group in self.units() if units is None else units:
+            file = files.get(shard) or files.setdefault(shard, self.parquet(shard))
+            yield from table_records(file.read_row_group(group, columns=list(columns) if columns else None, use_threads=False))
+
+    def __iter__(self) -> Iterator[Record]:
+        return self.records()
+
+    def record(self, object_id: str) -> Record:
+        """One object's record, by id."""
+        for index, shard in enumerate(self.shards):
+            if object_id in shard["objects"]:
+                row, file = shard["objects"].index(object_id), self.parquet(index)
+                for group in range(file.num_row_groups):
+                    rows = file.metadata.row_group(group).num_rows
+                    if row < rows:
+                        return next(table_records(file.read_row_group(group).slice(row, 1)))
+                    row -= rows
+        raise KeyError(f"{object_id} is not in the shards of {self.root}")
+
+    def table(self, columns: Sequence[str] | None = None) -> pa.Table:
+        """All shards as one Arrow table."""
+        return pa.concat_tables(self.parquet(i).read(columns=list(columns) if columns else None) for i in range(len(self.shards)))
+
+
+def open(url: str, storage_options: dict | None = None) -> GraspSets:  # noqa: A001 - the API the issue names
+    """Open the graspable sets of a build folder (local path or fsspec URL)."""
+    return GraspSets(url, storage_options)
+

@@ -1,0 +1,151 @@
+"""A torch `IterableDataset` over a build's shards, for DataLoader workers and distributed ranks.
+
+The unit of work is a Parquet row group. Every epoch the units are permuted with a seed shared
+by all ranks, then dealt out round-robin to the (rank, worker) slots, so each record is read by
+exactly one slot per epoch. Within a slot a seeded shuffle buffer mixes records across units.
+Call `set_epoch(e)` before each epoch (as with `DistributedSampler`) to get a new order.
+
+With DataLoader workers, ask the stream for batches (`batch_size=B`, DataLoader
+`batch_size=None`): a worker hands the main process one shared-memory segment per item it
+yields, and a batch amortises it over B records (benchmarks/shards_read.py).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import IterableDataset, get_worker_info
+
+from gomp_data.shards.reader import GraspSets, Record
+from gomp_data.shards.schema import SCHEMA, shape
+
+
+def _rank_and_world() -> tuple[int, int]:
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+
+
+def to_tensors(record: Record) -> dict:
+    """numpy arrays become tensors, copied into one buffer (see `_packed`; Arrow's buffers are
+    read-only, torch tensors are writable); strings and lists of strings stay as they are."""
+    numeric = {k: (True, [v]) for k, v in record.items() if isinstance(v, (np.ndarray, np.generic))}
+    return record | {k: v[0] for k, v in _packed(numeric).items()}
+
+
+def collate(records: Sequence[Record]) -> dict:
+    """A batch: fixed-size arrays stacked (B, ...); per-grasp and per-reference arrays
+    concatenated along the first axis, with `grasps_count` / `references_count` (B,) to split
+    them (`torch.split(batch["grasp_score"], batch["grasps_count"].tolist())`); strings as lists."""
+    batch, pieces = {}, {}
+    for name in records[0]:
+        values = [r[name] for r in records]
+        dims = shape(SCHEMA.field(name))
+        if dims and isinstance(dims[0], str):
+            pieces.setdefault(f"{dims[0]}_count", (False, [np.array([len(v) for v in values], dtype=np.int64)]))
+            pieces[name] = (False, values)
+        elif isinstance(values[0], (np.ndarray, np.generic)):
+            pieces[name] = (True, values)
+        else:
+            batch[name] = values
+    return batch | _packed(pieces)
+
+
+def _packed(pieces: dict[str, tuple[bool, list]]) -> dict[str, torch.Tensor]:
+    """Stack (True) or concatenate (False) each field's arrays into its slice of one uint8 tensor.
+
+    With every tensor a view of one buffer, a DataLoader worker shares one memory segment per
+    item instead of one per tensor (~30): with 2 workers on the YCB shards, single records went
+    from 58 to N records/s and batches of 16 from 1,100 to 2,000."""
+    layout, offset = {}, 0
+    for name, (stack, values) in pieces.items():
+        first = np.asarray(values[0])
+        dims = (len(values), *first.shape) if stack else (sum(len(v) for v in values), *first.shape[1:])
+        layout[name] = (offset, first.dtype, dims)
+        offset += -(-int(np.prod(dims)) * first.dtype.itemsize // 8) * 8
+    buffer = torch.empty(offset, dtype=torch.uint8)
+    raw, batch = buffer.numpy(), {}
+    for name, (start, dtype, dims) in layout.items():
+        size = int(np.prod(dims)) * dtype.itemsize
+        out = raw[start:start + size].view(dtype).reshape(dims)
+        stack, values = pieces[name]
+        (np.stack if stack else np.concatenate)(values, out=out)
+        batch[name] = buffer[start:start + size].view(torch.from_numpy(out[:0]).dtype).view(dims)
+    return batch
+
+
+class GraspSetStream(IterableDataset):
+    """Object records of a build (local path or fsspec URL) as dicts of tensors.
+
+    shuffle_buffer: records held for shuffling (0: units in order, records in order).
+    batch_size: yield `collate`d batches of this many records (the last may be smaller) instead
+      of single records; use it with DataLoader workers (and DataLoader `batch_size=None`).
+    columns: read only these columns (all by default).
+    """
+
+    def __init__(self, url: str, shuffle_buffer: int = 0, seed: int = 0, batch_size: int | None = None,
+                 columns: Sequence[str] | None = None, storage_options: dict | None = None) -> None:
+        super().__init__()
+        self.url, self.storage_options = str(url), storage_options
+        self.shuffle_buffer, self.seed, self.batch_size, self.columns = shuffle_buffer, seed, batch_size, columns
+        self.epoch = 0
+        self._sets: GraspSets | None = None
+
+    @property
+    def sets(self) -> GraspSets:
+        """Opened lazily, so each DataLoader worker opens its own filesystem handle."""
+        if self._sets is None:
+            self._sets = GraspSets(self.url, self.storage_options)
+        return self._sets
+
+    def __getstate__(self) -> dict:
+        return self.__dict__ | {"_sets": None}
+
+    def __len__(self) -> int:
+        """Records (not batches) in one epoch over all ranks and workers."""
+        return len(self.sets)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def slot_units(self, slot: int, slots: int) -> list[tuple[int, int]]:
+        """The row groups one of `slots` (rank × worker) readers takes this epoch."""
+        units = self.sets.units()
+        if self.shuffle_buffer:
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(len(units))
+            units = [units[i] for i in order]
+        return units[slot::slots]
+
+    def __iter__(self) -> Iterator[dict]:
+        rank, world = _rank_and_world()
+        info = get_worker_info()
+        worker, workers = (info.id, info.num_workers) if info else (0, 1)
+        slot = rank * workers + worker
+        records = self.sets.records(self.slot_units(slot, world * workers), self.columns)
+        if self.shuffle_buffer:
+            records = _shuffled(records, self.shuffle_buffer, np.random.default_rng([self.seed, self.epoch, slot]))
+        if info is not None:  # a record or batch is one buffer: share it by name, not one descriptor per tensor
+            torch.multiprocessing.set_sharing_strategy("file_system")
+        if self.batch_size is None:
+            yield from map(to_tensors, records)
+            return
+        while chunk := list(itertools.islice(records, self.batch_size)):
+            yield collate(chunk)
+
+
+def _shuffled(records: Iterator[Record], size: int, rng: np.random.Generator) -> Iterator[Record]:
+    """Reservoir-style shuffle buffer: hold `size` records, emit a random one as each arrives."""
+    buffer: list[Record] = []
+    for record in records:
+        if len(buffer) < size:
+            buffer.append(record)
+            continue
+        i = int(rng.integers(size))
+        yield buffer[i]
+        buffer[i] = record
+    rng.shuffle(buffer)
+    yield from buffer
