@@ -19,15 +19,31 @@ class Executor(Protocol):
         ...
 
 
+ONE_THREAD = {var: "1" for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "GOMP_DATA_THREADS")}
+"""One native thread per worker: the pool (or the cluster) is the parallelism."""
+
+
 def _worker_init() -> None:
     """Die with the driver: a `kill -9` of the build must not leave workers writing into OUT
-    after the lock is gone. One native thread per worker: the pool is the parallelism."""
+    after the lock is gone."""
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     except (OSError, AttributeError):
         pass
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "GOMP_DATA_THREADS"):
-        os.environ[var] = "1"
+    os.environ.update(ONE_THREAD)
+
+
+def _bounded(submit: Callable, wait_one: Callable, items: Iterable, limit: int) -> Iterator:
+    """Submit items while fewer than `limit` are in flight; yield results in completion order."""
+    pending: set = set()
+    for item in items:
+        pending.add(submit(item))
+        if len(pending) >= limit:
+            done, pending = wait_one(pending)
+            yield from done
+    while pending:
+        done, pending = wait_one(pending)
+        yield from done
 
 
 class LocalExecutor:
@@ -40,12 +56,48 @@ class LocalExecutor:
     def map_unordered(self, fn: Callable, items: Iterable, *args) -> Iterator:
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init) as pool:
-            pending: set[Future] = set()
-            for item in items:
-                pending.add(pool.submit(fn, item, *args))
-                if len(pending) >= 2 * self.workers:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    yield from (f.result() for f in done)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                yield from (f.result() for f in done)
+
+            def wait_one(pending: set[Future]):
+                done, rest = wait(pending, return_when=FIRST_COMPLETED)
+                return [f.result() for f in done], rest
+
+            yield from _bounded(lambda item: pool.submit(fn, item, *args), wait_one, items, 2 * self.workers)
+
+
+class RayExecutor:
+    """Per-object stage chains as Ray tasks of one CPU each, on a local Ray instance (`address`
+    None) or a running cluster. Every node must see the build folder and the download cache
+    at the same paths (a shared filesystem): tasks read meshes and write artifacts there."""
+
+    def __init__(self, address: str | None = None, workers: int | None = None) -> None:
+        import ray
+
+        self.ray = ray
+        if not ray.is_initialized():
+            local = {"num_cpus": workers or os.cpu_count() or 1, "object_store_memory": 256 << 20} if address is None else {}
+            ray.init(address=address, runtime_env={"env_vars": ONE_THREAD}, include_dashboard=False,
+                     logging_level="WARNING", log_to_driver=False, **local)
+
+    def map_unordered(self, fn: Callable, items: Iterable, *args) -> Iterator:
+        ray = self.ray
+        task = ray.remote(num_cpus=1, max_retries=2)(fn)
+        limit = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+        def wait_one(pending: set):
+            done, rest = ray.wait(list(pending), num_returns=1)
+            return ray.get(done), set(rest)
+
+        yield from _bounded(lambda item: task.remote(item, *args), wait_one, items, limit)
+
+
+def make_executor(kind: str, workers: int | None = None, ray_address: str | None = None) -> Executor:
+    """The executor the CLI names: `local` or `ray`."""
+    from gomp_data.errors import ConfigError
+
+    if kind == "local":
+        if ray_address:
+            raise ConfigError("--ray-address needs --executor ray")
+        return LocalExecutor(workers)
+    if kind == "ray":
+        return RayExecutor(ray_address, workers)
+    raise ConfigError(f"--executor {kind!r}: expected local or ray")
