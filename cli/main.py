@@ -1,5 +1,6 @@
-"""The `gomp-data` command. Exit codes: 0 every object built, 1 some failed (the rest are
-complete and valid), 2 a usage or configuration error (nothing was built)."""
+"""The `gomp-data` command. Exit codes: 0 every object built or rejected with a reason (no
+graspable resting pose, say), 1 some object failed with an error (the rest are complete and
+valid), 2 a usage or configuration error (nothing was built)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from rich.progress import BarColumn, DownloadColumn, MofNCompleteColumn, Progres
 from rich.table import Table
 
 from gomp_data import __version__
+from gomp_data.cli.inspection import inspect, validate
 from gomp_data.errors import ConfigError, GompDataError
 
 app = typer.Typer(help="Build graspable sets from object meshes.", no_args_is_help=True, add_completion=False)
@@ -20,6 +22,8 @@ objects_app = typer.Typer(help="Object catalogues.", no_args_is_help=True)
 app.add_typer(objects_app, name="objects")
 grasps_app = typer.Typer(help="Grasp labels.", no_args_is_help=True)
 app.add_typer(grasps_app, name="grasps")
+app.command()(inspect)
+app.command()(validate)
 console = Console()
 err_console = Console(stderr=True)
 
@@ -69,8 +73,12 @@ def build(
     objects: str = typer.Option("primitives", "--objects", help="ycb, primitives, or a folder of meshes."),
     out: Path = typer.Option(..., "--out", help="Output folder (created; reused builds resume)."),
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated object ids."),
-    stages: str = typer.Option("assets", "--stages", help="Comma-separated stages (their requirements run too)."),
+    stages: str = typer.Option("shards", "--stages", help="Comma-separated stages (their requirements run too); "
+                               "assets, grasps, references, shards (default: all, ending with the shards)."),
     workers: Optional[int] = typer.Option(None, "--workers", min=1, help="Worker processes (default: cores)."),
+    executor: str = typer.Option("local", "--executor", help="local (process pool) or ray."),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster address (default: a local Ray instance)."),
+    objects_per_shard: int = typer.Option(64, "--objects-per-shard", min=1, help="Rows per Parquet shard."),
     seed: int = typer.Option(0, "--seed", help="Build seed; every random choice derives from it."),
     ycb_mirror: Optional[str] = typer.Option(None, "--ycb-mirror", help="YCB mirror: http(s)/file URL or folder."),
     units: str = typer.Option("auto", "--units", help="Mesh units: auto (mm if larger than 3 m), m, cm, mm."),
@@ -83,7 +91,7 @@ def build(
 ) -> None:
     """Run the pipeline's stages for every object of a source."""
     from gomp_data.datasets import open_source
-    from gomp_data.pipelines.executors import LocalExecutor
+    from gomp_data.pipelines.executors import make_executor
     from gomp_data.pipelines.runner import BuildConfig, build as run_build, resolve_stages
     from gomp_data.pipelines.stages import default_params
 
@@ -96,13 +104,18 @@ def build(
         params["grasps"].update(sampler=grasp_sampler, candidates=grasp_candidates)
         params["references"].update(num_references=num_references)
         params["references"]["settle"].update(table_friction=table_friction)
-        config = BuildConfig(out=out, stages=resolve_stages(_split(stages)), params=params, seed=seed, retry_failed=retry_failed)
+        config = BuildConfig(out=out, stages=resolve_stages(_split(stages)), params=params, seed=seed,
+                             retry_failed=retry_failed, objects_per_shard=objects_per_shard)
+        pool = make_executor(executor, workers, ray_address)
         with _BuildProgress() as progress:
-            outcomes = run_build(source, config, LocalExecutor(workers), only=_split(only) or None, on_event=progress.event)
+            outcomes = run_build(source, config, pool, only=_split(only) or None, on_event=progress.event)
     except GompDataError as e:  # configuration problems and a held build lock
         _fail_usage(str(e))
     _print_summary(outcomes, config.stages)
-    raise typer.Exit(EXIT_OK if all(o.ok for o in outcomes) else EXIT_FAILED)
+    if "shards" in config.stages:
+        manifest = json.loads((out / "manifest.json").read_text())
+        console.print(f"{manifest['totals']['in_shards']} objects in {len(manifest['shards'])} shards: {out / 'manifest.json'}")
+    raise typer.Exit(EXIT_FAILED if any(o.failed for o in outcomes) else EXIT_OK)
 
 
 @grasps_app.command("export")
@@ -170,9 +183,10 @@ class _BuildProgress:
             if outcome.object_id in self._download_tasks:
                 self.downloads.remove_task(self._download_tasks.pop(outcome.object_id))
             self.progress.advance(self._objects)
-            if not outcome.ok:
-                failed = next(s for s in outcome.stages if s.status == "failed")
-                err_console.print(f"[red]failed[/] {outcome.object_id} in {failed.stage}: {failed.error['message']}")
+            stopped = outcome.stopped_at
+            if stopped is not None:
+                colour = "red" if stopped.status == "failed" else "yellow"
+                err_console.print(f"[{colour}]{stopped.status}[/] {outcome.object_id} in {stopped.stage}: {stopped.error['message']}")
 
 
 def _print_summary(outcomes, stages: tuple[str, ...]) -> None:
@@ -181,7 +195,8 @@ def _print_summary(outcomes, stages: tuple[str, ...]) -> None:
         table.add_column(col)
     for o in outcomes:
         done = [s.stage + (" (cached)" if s.status == "cached" else "") for s in o.stages if s.status in ("done", "cached")]
-        failed = next((s for s in o.stages if s.status == "failed"), None)
-        error = f"[red]{failed.stage}: {failed.error['type']}: {failed.error['message']}" if failed else ""
+        stopped = o.stopped_at
+        colour = "red" if o.failed else "yellow"
+        error = f"[{colour}]{stopped.stage}: {stopped.error['type']}: {stopped.error['message']}" if stopped else ""
         table.add_row(o.object_id, ", ".join(done) or "-", f"{o.seconds:.1f}", error)
     console.print(table)
