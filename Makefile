@@ -19,7 +19,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: setup
-	$(BIN)/gomp-data build --objects primitives --out out/demo --stages assets
+	$(BIN)/gomp-data build --objects primitives --out out/demo --grasp-candidates 200
+	$(BIN)/gomp-data inspect out/demo
 
 test: setup
 	$(BIN)/python -m pytest -q

@@ -26,6 +26,22 @@ from gomp_data.shards import open as open_sets
 from gomp_data.shards.stream import GraspSetStream
 
 
+POLICY_COLUMNS = ["object_id", "object_xml", "mass", "keypoints", "observation_points", "ref_T_world_obj"]
+"""What a manipulation-policy trainer reads (no grasps): a projection, timed separately."""
+
+
+def decode_ceiling(sets, epochs: int) -> dict:
+    """pyarrow's own decoding of every row group (both cores, no conversion): what any reader of
+    these Parquet files can at most reach here."""
+    files = [sets.parquet(i) for i in range(len(sets.shards))]
+    rates = []
+    for _ in range(epochs + 1):
+        start = time.perf_counter()
+        rows = sum(files[s].read_row_group(g, use_threads=True).num_rows for s, g in sets.units())
+        rates.append(rows / (time.perf_counter() - start))
+    return {"median_records_per_s": float(np.median(rates[1:]))}
+
+
 def epochs_of(make_iter, epochs: int, expected: Counter) -> dict:
     """Records per second of each epoch (the first is a warm-up), and whether each was exact."""
     rates, exact = [], True
@@ -73,16 +89,19 @@ def main() -> None:
     report = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "repeat": args.repeat, "records": len(sets),
               "shards": len(sets.shards), "row_groups": len(sets.units()),
               "mean_record_bytes": sum(s["bytes"] for s in sets.shards) / len(sets), "readers": {}}
+    report["readers"]["pyarrow read_row_group only (2 threads)"] = decode_ceiling(sets, args.epochs)
     report["readers"]["GraspSets (numpy, 1 process)"] = epochs_of(lambda e: iter(sets), args.epochs, expected)
-    for workers, batch in ((0, None), (2, None), (0, args.batch_size), (2, args.batch_size)):
-        stream = GraspSetStream(str(args.out), shuffle_buffer=args.shuffle_buffer, seed=0, batch_size=batch)
+    runs = [(0, None, None), (2, None, None), (0, args.batch_size, None), (2, args.batch_size, None),
+            (2, args.batch_size, POLICY_COLUMNS)]
+    for workers, batch, columns in runs:
+        stream = GraspSetStream(str(args.out), shuffle_buffer=args.shuffle_buffer, seed=0, batch_size=batch, columns=columns)
         loader = DataLoader(stream, batch_size=None, num_workers=workers, persistent_workers=workers > 0)
 
         def run(epoch: int, stream=stream, loader=loader):
             stream.set_epoch(epoch)
             return iter(loader)
 
-        name = f"GraspSetStream(batch_size={batch}), DataLoader num_workers={workers}"
+        name = f"GraspSetStream(batch_size={batch}{', policy columns' if columns else ''}), DataLoader num_workers={workers}"
         report["readers"][name] = epochs_of(run, args.epochs, expected)
     print(json.dumps(report, indent=2))
     args.report.write_text(json.dumps(report, indent=2) + "\n")

@@ -116,7 +116,8 @@ def render_summary(manifest: dict, path: Path) -> None:
     for yi, i in zip(y, ids):
         if objects[i]["status"] != "ok":
             status = objects[i]["status"]
-            left.text(0.1, yi, f"{status}: {objects[i].get('stage', '')}", va="center", fontsize=6, color=colours[status])
+            label = f"{status} in {objects[i]['stage']}" if "stage" in objects[i] else status
+            left.text(0.1, yi, label, va="center", fontsize=6, color=colours[status])
     left.set_xlabel("references kept")
     left.set_yticks(y, ids, fontsize=6)
     left.invert_yaxis()

@@ -101,16 +101,18 @@ def test_second_build_on_the_same_out_is_refused(tmp_path):
 
 def test_cli_exit_codes_and_lock_message(mesh_folder, tmp_path):
     out = tmp_path / "out"
-    ok = cli("build", "--objects", str(mesh_folder), "--only", "box,ball", "--out", str(out), "--workers", "1")
+    assets = ("--stages", "assets")
+    ok = cli("build", "--objects", str(mesh_folder), "--only", "box,ball", "--out", str(out), "--workers", "1", *assets)
     assert ok.returncode == 0, ok.stderr
     assert "2 of 2 objects built" in ok.stdout
-    partial = cli("build", "--objects", str(mesh_folder), "--out", str(out), "--workers", "1")
+    partial = cli("build", "--objects", str(mesh_folder), "--out", str(out), "--workers", "1", *assets)
     assert partial.returncode == 1
     assert "garbage" in partial.stdout and "MeshError" in partial.stdout
     assert cli("build", "--objects", str(tmp_path / "nowhere"), "--out", str(out)).returncode == 2
     assert cli("build", "--objects", str(mesh_folder), "--only", "nope", "--out", str(out)).returncode == 2
+    assert cli("build", "--objects", str(mesh_folder), "--out", str(out), "--executor", "dask").returncode == 2
     with BuildLock(out):
-        locked = cli("build", "--objects", str(mesh_folder), "--out", str(out))
+        locked = cli("build", "--objects", str(mesh_folder), "--out", str(out), *assets)
     assert locked.returncode == 2 and "another build is running" in locked.stderr
 
 
@@ -125,10 +127,12 @@ def test_unreachable_mirror_fails_objects_not_the_build(tmp_path):
 
 
 def test_kill_minus_nine_then_resume_equals_a_clean_build(mirror, tmp_path):
-    """Kill the build (driver and workers) halfway, run it again: same files as a clean build."""
+    """Kill the build (driver and workers) halfway, run it again: same files and shards as a
+    clean build, and the result validates."""
     env = os.environ | {"GOMP_DATA_CACHE": str(tmp_path / "cache")}
     ids = "004_sugar_box,008_pudding_box,009_gelatin_box,011_banana,036_wood_block,040_large_marker"
-    args = ["build", "--objects", "ycb", "--ycb-mirror", str(mirror), "--only", ids, "--workers", "2"]
+    args = ["build", "--objects", "ycb", "--ycb-mirror", str(mirror), "--only", ids, "--workers", "2",
+            "--grasp-candidates", "60", "--objects-per-shard", "4"]
     killed = tmp_path / "killed"
     exe = Path(sys.executable).with_name("gomp-data")
     proc = subprocess.Popen([str(exe), *args, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL,
@@ -145,3 +149,9 @@ def test_kill_minus_nine_then_resume_equals_a_clean_build(mirror, tmp_path):
     assert cli(*args, "--out", str(clean), env=env).returncode == 0
     assert snapshot(killed) == snapshot(clean)
     assert not list(killed.glob("objects/*/.staging-*"))
+    shards = sorted(p.name for p in (clean / "graspsets").iterdir())
+    assert shards and shards == sorted(p.name for p in (killed / "graspsets").iterdir())
+    for name in shards:
+        assert (killed / "graspsets" / name).read_bytes() == (clean / "graspsets" / name).read_bytes()
+    assert (killed / "manifest.json").read_bytes() == (clean / "manifest.json").read_bytes()
+    assert cli("validate", str(killed)).returncode == 0
