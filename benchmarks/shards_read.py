@@ -11,6 +11,7 @@ epochs, and checks that every record was seen exactly once in every epoch.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -33,12 +34,13 @@ POLICY_COLUMNS = ["object_id", "object_xml", "mass", "keypoints", "observation_p
 def decode_ceiling(sets, epochs: int) -> dict:
     """pyarrow's own decoding of every row group (both cores, no conversion): what any reader of
     these Parquet files can at most reach here."""
-    files = [sets.parquet(i) for i in range(len(sets.shards))]
     rates = []
-    for _ in range(epochs + 1):
-        start = time.perf_counter()
-        rows = sum(files[s].read_row_group(g, use_threads=True).num_rows for s, g in sets.units())
-        rates.append(rows / (time.perf_counter() - start))
+    with contextlib.ExitStack() as stack:
+        files = [stack.enter_context(sets.parquet(i)) for i in range(len(sets.shards))]
+        for _ in range(epochs + 1):
+            start = time.perf_counter()
+            rows = sum(files[s].read_row_group(g, use_threads=True).num_rows for s, g in sets.units())
+            rates.append(rows / (time.perf_counter() - start))
     return {"median_records_per_s": float(np.median(rates[1:]))}
 
 

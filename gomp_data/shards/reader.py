@@ -6,8 +6,10 @@ group by slicing whole columns, so reading costs little more than Parquet decodi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import posixpath
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Iterator, Sequence
 
 import fsspec
@@ -90,22 +92,39 @@ class GraspSets:
     def __len__(self) -> int:
         return sum(s["rows"] for s in self.shards)
 
-    def parquet(self, shard: int) -> pq.ParquetFile:
-        return pq.ParquetFile(self.fs.open(posixpath.join(self.root, self.shards[shard]["path"]), "rb"))
+    @contextlib.contextmanager
+    def parquet(self, shard: int) -> Iterator[pq.ParquetFile]:
+        """One shard, opened through the filesystem (closed on leaving the block)."""
+        with self.fs.open(posixpath.join(self.root, self.shards[shard]["path"]), "rb") as f:
+            yield pq.ParquetFile(f)
 
     def units(self) -> list[tuple[int, int]]:
         """Every (shard, row group): the pieces readers divide among workers."""
         return [(i, g) for i, s in enumerate(self.shards) for g in range(s["row_groups"])]
 
-    def read_unit(self, shard: int, row_group: int, columns: Sequence[str] | None = None) -> pa.Table:
-        return self.parquet(shard).read_row_group(row_group, columns=list(columns) if columns else None)
-
     def records(self, units: Sequence[tuple[int, int]] | None = None, columns: Sequence[str] | None = None) -> Iterator[Record]:
-        """Records of the given units (all by default), in order."""
-        files: dict[int, pq.ParquetFile] = {}
-        for shard, group in self.units() if units is None else units:
-            file = files.get(shard) or files.setdefault(shard, self.parquet(shard))
-            yield from table_records(file.read_row_group(group, columns=list(columns) if columns else None, use_threads=False))
+        """Records of the given units (all by default), in order. The next row group is read and
+        decoded on a background thread while this one's records are consumed (pyarrow releases
+        the GIL), which also hides a remote filesystem's latency."""
+        units = self.units() if units is None else list(units)
+        if not units:
+            return
+        # The pool is left first (waiting for a read in flight), then the files close.
+        with contextlib.ExitStack() as stack, ThreadPoolExecutor(max_workers=1) as pool:
+            files: dict[int, pq.ParquetFile] = {}
+
+            def read(unit: tuple[int, int]) -> pa.Table:
+                shard, group = unit
+                if shard not in files:
+                    files[shard] = stack.enter_context(self.parquet(shard))
+                return files[shard].read_row_group(group, columns=list(columns) if columns else None, use_threads=False)
+
+            pending = pool.submit(read, units[0])
+            for following in [*units[1:], None]:
+                table = pending.result()
+                if following is not None:
+                    pending = pool.submit(read, following)
+                yield from table_records(table)
 
     def __iter__(self) -> Iterator[Record]:
         return self.records()
@@ -113,18 +132,16 @@ class GraspSets:
     def record(self, object_id: str) -> Record:
         """One object's record, by id."""
         for index, shard in enumerate(self.shards):
-            if object_id in shard["objects"]:
-                row, file = shard["objects"].index(object_id), self.parquet(index)
+            if object_id not in shard["objects"]:
+                continue
+            row = shard["objects"].index(object_id)
+            with self.parquet(index) as file:
                 for group in range(file.num_row_groups):
                     rows = file.metadata.row_group(group).num_rows
                     if row < rows:
                         return next(table_records(file.read_row_group(group).slice(row, 1)))
                     row -= rows
         raise KeyError(f"{object_id} is not in the shards of {self.root}")
-
-    def table(self, columns: Sequence[str] | None = None) -> pa.Table:
-        """All shards as one Arrow table."""
-        return pa.concat_tables(self.parquet(i).read(columns=list(columns) if columns else None) for i in range(len(self.shards)))
 
 
 def open(url: str, storage_options: dict | None = None) -> GraspSets:  # noqa: A001 - the API the issue names
