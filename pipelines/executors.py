@@ -6,9 +6,12 @@ import ctypes
 import multiprocessing
 import os
 import signal
+import socket
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Protocol
+
+from gomp_data.errors import ConfigError
 
 PR_SET_PDEATHSIG = 1
 
@@ -73,10 +76,15 @@ class RayExecutor:
         import ray
 
         self.ray = ray
+        if address and not address.startswith(("auto", "ray://", "local")):
+            _check_reachable(address)
         if not ray.is_initialized():
             local = {"num_cpus": workers or os.cpu_count() or 1, "object_store_memory": 256 << 20} if address is None else {}
-            ray.init(address=address, runtime_env={"env_vars": ONE_THREAD}, include_dashboard=False,
-                     logging_level="WARNING", log_to_driver=False, **local)
+            try:
+                ray.init(address=address, runtime_env={"env_vars": ONE_THREAD}, include_dashboard=False,
+                         logging_level="WARNING", log_to_driver=False, **local)
+            except (ConnectionError, RuntimeError, ValueError) as e:
+                raise ConfigError(f"cannot start or reach Ray at {address or 'a local instance'}: {e}") from e
 
     def map_unordered(self, fn: Callable, items: Iterable, *args) -> Iterator:
         ray = self.ray
@@ -90,10 +98,17 @@ class RayExecutor:
         yield from _bounded(lambda item: task.remote(item, *args), wait_one, items, limit)
 
 
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail fast on a cluster address nothing listens on: Ray itself retries for minutes."""
+    host, _, port = address.rpartition(":")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout).close()
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"no Ray cluster at {address}: {e}") from e
+
+
 def make_executor(kind: str, workers: int | None = None, ray_address: str | None = None) -> Executor:
     """The executor the CLI names: `local` or `ray`."""
-    from gomp_data.errors import ConfigError
-
     if kind == "local":
         if ray_address:
             raise ConfigError("--ray-address needs --executor ray")
