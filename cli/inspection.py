@@ -135,6 +135,6 @@ def validate(out: str = typer.Argument(..., help="A build folder or fsspec URL."
     for problem in problems:
         err_console.print(f"[red]problem:[/] {problem}")
     if problems:
-        err_console.print(f"{len(problems)} problems in {out}")
+        err_console.print(f"{len(problems)} problem{'s' if len(problems) != 1 else ''} in {out}")
         raise typer.Exit(EXIT_PROBLEMS)
     console.print(f"{out}: valid")
