@@ -60,7 +60,7 @@ def _packed(pieces: dict[str, tuple[bool, list]]) -> dict[str, torch.Tensor]:
 
     With every tensor a view of one buffer, a DataLoader worker shares one memory segment per
     item instead of one per tensor (~30): with 2 workers on the YCB shards, single records went
-    from 58 to N records/s and batches of 16 from 1,100 to 2,000."""
+    from 58 to 410 records/s and batches of 16 from 1,100 to 1,500 (benchmarks/shards_read.py)."""
     layout, offset = {}, 0
     for name, (stack, values) in pieces.items():
         first = np.asarray(values[0])
