@@ -1,7 +1,9 @@
 # Two commands for a new user: `make demo` and `make test`. Both set up .venv first.
 PYTHON ?= python3
-# PyTorch's CPU wheels: with torch pinned in pyproject.toml, pip takes 2.13.0+cpu from here (or
-# from a local wheel folder pip is configured with) rather than a multi-GB CUDA build.
+# PyTorch first, from its CPU index (2.13.0+cpu sorts above PyPI's CUDA 2.13.0), so a CPU machine
+# never pulls a multi-GB CUDA build; only torch itself is looked up there (its dependencies and
+# everything else come from the usual index in the second step). TORCH must match pyproject.toml.
+TORCH       ?= torch==2.13.0
 TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -15,7 +17,8 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet --extra-index-url $(TORCH_INDEX) -e '.[test]'
+	$(BIN)/python -m pip install --quiet --retries 1 --no-deps --extra-index-url $(TORCH_INDEX) '$(TORCH)'
+	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
 demo: setup

@@ -33,3 +33,13 @@ def test_wheel_installs_without_shadowing_top_level_names(tmp_path):
     where = subprocess.run([str(base), "-c", "import gomp_data.datasets as d; print(d.__file__)"], env=env, cwd=tmp_path,
                            capture_output=True, text=True, check=True)
     assert where.stdout.startswith(str(target))
+
+
+def test_makefile_installs_the_torch_that_pyproject_pins():
+    """`make setup` installs torch first from the CPU index; it must be the pinned release."""
+    import re
+    import tomllib
+
+    pins = [d for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"] if d.startswith("torch")]
+    makefile = re.search(r"^TORCH\s*\?=\s*(\S+)$", (ROOT / "Makefile").read_text(), re.M)
+    assert pins == [makefile.group(1)] == ["torch==2.13.0"]
