@@ -22,8 +22,6 @@ objects_app = typer.Typer(help="Object catalogues.", no_args_is_help=True)
 app.add_typer(objects_app, name="objects")
 grasps_app = typer.Typer(help="Grasp labels.", no_args_is_help=True)
 app.add_typer(grasps_app, name="grasps")
-app.command()(inspect)
-app.command()(validate)
 console = Console()
 err_console = Console(stderr=True)
 
@@ -143,6 +141,10 @@ def grasps_export(
         mesh_file = str((folder.parent / "assets" / "mesh.obj").resolve())
         write_acronym(dest / f"{object_id}.h5", from_annotation(meta, load_grasps(folder), friction, mesh_file))
         console.print(f"{object_id}: {dest / (object_id + '.h5')}")
+
+
+app.command()(inspect)
+app.command()(validate)
 
 
 class _BuildProgress:
