@@ -72,7 +72,7 @@ def normalized(d: torch.Tensor, diagonal: torch.Tensor) -> torch.Tensor:
 
 def potential(d: torch.Tensor, k1: float = K1, k2: float = K2, beta: float = BETA) -> torch.Tensor:
     """φ(d) = k1 β^(k2 d): decreasing in d, k1 at d = 0."""
-    return k1 * torch.pow(torch.as_tensor(beta, dtype=d.dtype, device=d.device), k2 * d)
+    return k1 * torch.exp(d * (k2 * math.log(beta)))
 
 
 def shaped_reward(d_prev: torch.Tensor, d_next: torch.Tensor, gamma: float = GAMMA, k1: float = K1, k2: float = K2,
