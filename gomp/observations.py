@@ -63,13 +63,16 @@ def _around_table(radius: float = 0.75, height: float = 0.55) -> tuple[Camera, .
 CAMERAS = _around_table()
 
 
-def visible_points(mesh_world: trimesh.Trimesh, camera: Camera, rng: np.random.Generator,
+def visible_points(mesh: trimesh.Trimesh, T_world_obj: np.ndarray, camera: Camera, rng: np.random.Generator,
                    depth_noise: float = DEPTH_NOISE) -> np.ndarray:
-    """The first surface hit of every pixel's ray, moved along the ray by Gaussian depth noise."""
+    """World points where the camera's rays first hit the object at `T_world_obj`, moved along
+    the ray by Gaussian depth noise. The rays are moved into the object frame instead of the mesh
+    into the world, so the mesh's ray-casting structure is built once and reused."""
     origins, directions = camera.rays()
-    hits, rays, _ = mesh_world.ray.intersects_location(origins, directions, multiple_hits=False)
+    R, t = T_world_obj[:3, :3], T_world_obj[:3, 3]
+    hits, rays, _ = mesh.ray.intersects_location((origins - t) @ R, directions @ R, multiple_hits=False)
     noise = rng.normal(0.0, depth_noise, len(hits))[:, None] if depth_noise > 0 else 0.0
-    return hits + directions[rays] * noise
+    return hits @ R.T + t + directions[rays] * noise
 
 
 def resample(points: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -83,9 +86,8 @@ def partial_cloud(mesh: trimesh.Trimesh, T_world_obj: np.ndarray, rng: np.random
                   cameras: tuple[Camera, ...] = CAMERAS, count: int = POINTS, depth_noise: float = DEPTH_NOISE) -> np.ndarray:
     """The student's observation of `mesh` (object frame) at `T_world_obj`: [count, 3] float32,
     world frame. Raises ValueError when no camera sees the object inside the workspace."""
-    world = mesh.copy()
-    world.apply_transform(T_world_obj)
-    fused = np.concatenate([visible_points(world, camera, rng, depth_noise) for camera in cameras])
+    T = np.asarray(T_world_obj, dtype=np.float64)
+    fused = np.concatenate([visible_points(mesh, T, camera, rng, depth_noise) for camera in cameras])
     lo, hi = WORKSPACE
     inside = fused[np.all((fused >= lo) & (fused <= hi), axis=1)]
     if not len(inside):
