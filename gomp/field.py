@@ -45,7 +45,7 @@ def pose_distance(poses: torch.Tensor, refs: torch.Tensor, keypoints: torch.Tens
     difference = poses[:, None, :3, :] - refs[..., :3, :]  # [B,G,3,4]
     homogeneous = torch.cat([keypoints, torch.ones_like(keypoints[..., :1])], -1)  # [B,K,4]
     offsets = torch.einsum("bgij,bkj->bgki", difference, homogeneous)  # [B,G,K,3]
-    D = offsets.square_().sum(-1).sqrt_().mean(-1)
+    D = offsets.square_().sum(-1).clamp_min_(1e-18).sqrt_().mean(-1)  # clamp: a finite gradient at D = 0
     return D if mask is None else D.masked_fill(~mask, math.inf)
 
 

@@ -76,7 +76,7 @@ class RayExecutor:
         import ray
 
         self.ray = ray
-        if address and not address.startswith(("auto", "ray://", "local")):
+        if address and address not in ("auto", "local") and not address.startswith("ray://"):
             _check_reachable(address)
         if not ray.is_initialized():
             local = {"num_cpus": workers or os.cpu_count() or 1, "object_store_memory": 256 << 20} if address is None else {}

@@ -90,6 +90,13 @@ def test_distance_is_invariant_to_a_common_rigid_transform(batch):
     assert torch.allclose(pose_distance(t(refs[:, 3]), t(refs), t(keypoints))[:, 3], torch.zeros(len(poses), dtype=D.dtype))
 
 
+def test_gradient_is_finite_at_a_reference(batch):
+    poses, refs, keypoints, _ = batch
+    at_reference = t(refs[:, 0]).clone().requires_grad_(True)
+    pose_distance(at_reference, t(refs), t(keypoints)).sum().backward()
+    assert torch.isfinite(at_reference.grad).all()
+
+
 def test_reward_is_positive_exactly_when_the_distance_falls(batch):
     rng = batch[3]
     d_prev, d_next = t(rng.uniform(0, 0.5, 1000)), t(rng.uniform(0, 0.5, 1000))

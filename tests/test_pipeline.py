@@ -114,6 +114,8 @@ def test_cli_exit_codes_and_lock_message(mesh_folder, tmp_path):
     assert cli("build", "--objects", str(mesh_folder), "--out", str(out), "--ray-address", "127.0.0.1:1").returncode == 2
     no_cluster = cli("build", "--objects", str(mesh_folder), "--out", str(out), "--executor", "ray", "--ray-address", "127.0.0.1:1")
     assert no_cluster.returncode == 2 and "no Ray cluster at 127.0.0.1:1" in no_cluster.stderr
+    by_name = cli("build", "--objects", str(mesh_folder), "--out", str(out), "--executor", "ray", "--ray-address", "localhost:1")
+    assert by_name.returncode == 2 and "no Ray cluster at localhost:1" in by_name.stderr
     with BuildLock(out):
         locked = cli("build", "--objects", str(mesh_folder), "--out", str(out), *assets)
     assert locked.returncode == 2 and "another build is running" in locked.stderr

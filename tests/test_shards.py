@@ -134,6 +134,9 @@ def test_stream_gives_each_record_once_per_epoch_across_workers_and_ranks(built,
         orders.append([r["object_id"] for r in records])
     stream.set_epoch(0)
     assert [r["object_id"] for r in DataLoader(stream, batch_size=None, num_workers=2)] == orders[0]
+    persistent = DataLoader(GraspSetStream(str(built), shuffle_buffer=3, seed=1), batch_size=None, num_workers=2,
+                            persistent_workers=True)
+    assert [[r["object_id"] for r in persistent] for _ in range(2)] == orders  # workers count their own epochs
     seen = []
     for rank in (0, 1):  # two ranks of a distributed job, each with two workers
         monkeypatch.setenv("RANK", str(rank))
@@ -190,21 +193,39 @@ def test_validate_passes_then_names_a_flipped_byte_and_broken_invariants(built, 
     assert bad.returncode == 1
     assert "graspsets/shard-00001.parquet" in bad.stderr and "sha256" in bad.stderr
 
-    # A shard that matches its manifest but holds a non-rigid pose and an object below the table.
-    table = pq.read_table(out / "graspsets" / "shard-00000.parquet")
-    row = table.slice(0, 1).to_pylist()[0]
-    row["ref_T_world_obj"][0] *= 1.5  # scales the rotation's first entry
-    row["ref_T_world_obj"][11] -= 1.0  # z translation of the first reference: 1 m under the table
-    broken = pa.concat_tables([pa.Table.from_pylist([row], schema=SCHEMA), table.slice(1)])
-    pq.write_table(broken, out / "graspsets" / "shard-00000.parquet")
-    manifest = json.loads((out / "manifest.json").read_text())
-    path = out / "graspsets" / "shard-00000.parquet"
-    manifest["shards"][0] |= {"sha256": sha256_file(path), "bytes": path.stat().st_size}
-    (out / "manifest.json").write_text(json.dumps(manifest))
-    problems = validate(str(out))
-    first = manifest["shards"][0]["objects"][0]
+    # Shards that match their manifest but hold broken rows: each problem is named, none crashes.
+    first, second = json.loads((out / "manifest.json").read_text())["shards"][0]["objects"]
+
+    def rewrite(edit) -> list[str]:
+        path = out / "graspsets" / "shard-00000.parquet"
+        table = pq.read_table(built / "graspsets" / "shard-00000.parquet")
+        rows = table.to_pylist()
+        edit(rows[0], rows[1])
+        pq.write_table(pa.Table.from_pylist(rows, schema=SCHEMA), path, row_group_size=16)
+        manifest = json.loads((out / "manifest.json").read_text())
+        manifest["shards"][0] |= {"sha256": sha256_file(path), "bytes": path.stat().st_size}
+        (out / "manifest.json").write_text(json.dumps(manifest))
+        return validate(str(out))
+
+    def pose_and_table(a, b):
+        a["ref_T_world_obj"][0] *= 1.5  # scales the rotation's first entry
+        a["ref_T_world_obj"][11] -= 1.0  # z translation of the first reference: 1 m under the table
+
+    problems = rewrite(pose_and_table)
     assert any(first in p and "ref_T_world_obj: not a rigid transform" in p for p in problems)
     assert any(first in p and "below the table" in p for p in problems)
+
+    def lengths(a, b):
+        a["grasp_success"] = a["grasp_success"][:-1]
+        b["grasp_T_obj_grasp"] = b["grasp_T_obj_grasp"][:-1]
+
+    problems = rewrite(lengths)
+    assert any(first in p and "grasps columns differ in length" in p for p in problems)
+    assert any(second in p and "grasp_T_obj_grasp holds" in p and "multiple of 16" in p for p in problems)
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["shards"][1]["rows"] += 1
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    assert any("shard-00001.parquet: 2 rows in 1 row groups, the manifest says 3 in 1" in p for p in validate(str(out)))
 
 
 def test_inspect_table_json_object_and_pictures(built, tmp_path):

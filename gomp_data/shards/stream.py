@@ -3,7 +3,11 @@
 The unit of work is a Parquet row group. Every epoch the units are permuted with a seed shared
 by all ranks, then dealt out round-robin to the (rank, worker) slots, so each record is read by
 exactly one slot per epoch. Within a slot a seeded shuffle buffer mixes records across units.
-Call `set_epoch(e)` before each epoch (as with `DistributedSampler`) to get a new order.
+Call `set_epoch(e)` before each epoch (as with `DistributedSampler`) to get a new order; with
+`persistent_workers=True` the workers keep their copy of the dataset, so each also counts its
+own epochs (the same order as `set_epoch(0), set_epoch(1), …`). Ranks get whole row groups,
+so their record counts can differ by up to one row group per slot: under DDP, wrap the loop in
+`torch.distributed.algorithms.Join` (or cap each rank's steps) rather than assume equal counts.
 
 With DataLoader workers, ask the stream for batches (`batch_size=B`, DataLoader
 `batch_size=None`): a worker hands the main process one shared-memory segment per item it
@@ -93,6 +97,8 @@ class GraspSetStream(IterableDataset):
         self.url, self.storage_options = str(url), storage_options
         self.shuffle_buffer, self.seed, self.batch_size, self.columns = shuffle_buffer, seed, batch_size, columns
         self.epoch = 0
+        self._worker_epochs = 0
+        """Epochs this copy has run inside a DataLoader worker (persistent workers keep it)."""
         self._sets: GraspSets | None = None
 
     @property
@@ -106,17 +112,17 @@ class GraspSetStream(IterableDataset):
         return self.__dict__ | {"_sets": None}
 
     def __len__(self) -> int:
-        """Records (not batches) in one epoch over all ranks and workers."""
+        """Records (not batches) in one epoch, over all ranks and workers together."""
         return len(self.sets)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
-    def slot_units(self, slot: int, slots: int) -> list[tuple[int, int]]:
-        """The row groups one of `slots` (rank × worker) readers takes this epoch."""
+    def slot_units(self, slot: int, slots: int, epoch: int) -> list[tuple[int, int]]:
+        """The row groups one of `slots` (rank × worker) readers takes in `epoch`."""
         units = self.sets.units()
         if self.shuffle_buffer:
-            order = np.random.default_rng([self.seed, self.epoch]).permutation(len(units))
+            order = np.random.default_rng([self.seed, epoch]).permutation(len(units))
             units = [units[i] for i in order]
         return units[slot::slots]
 
@@ -125,9 +131,12 @@ class GraspSetStream(IterableDataset):
         info = get_worker_info()
         worker, workers = (info.id, info.num_workers) if info else (0, 1)
         slot = rank * workers + worker
-        records = self.sets.records(self.slot_units(slot, world * workers), self.columns)
+        epoch = self.epoch + self._worker_epochs
+        if info is not None:
+            self._worker_epochs += 1
+        records = self.sets.records(self.slot_units(slot, world * workers, epoch), self.columns)
         if self.shuffle_buffer:
-            records = _shuffled(records, self.shuffle_buffer, np.random.default_rng([self.seed, self.epoch, slot]))
+            records = _shuffled(records, self.shuffle_buffer, np.random.default_rng([self.seed, epoch, slot]))
         if info is not None:  # a record or batch is one buffer: share it by name, not one descriptor per tensor
             torch.multiprocessing.set_sharing_strategy("file_system")
         if self.batch_size is None:

@@ -1,8 +1,8 @@
 """Check a build's shards against their manifest, the schema and the physical invariants.
 
 Every problem is one line that names the shard (and object) it is about, so `gomp-data
-validate` can print them and exit 1. The checks: the manifest's checksums, sizes and row
-counts; the Parquet schema; per record, rigid transforms (orthonormal rotation with det +1,
+validate` can print them and exit 1. The checks: the manifest's checksums, sizes, row and row
+group counts; the Parquet schema; list lengths that are whole items; per record, rigid transforms (orthonormal rotation with det +1,
 bottom row 0 0 0 1), finite numbers, unit normals, equal per-grasp and per-reference lengths,
 scores in [0, 1], and every reference resting on the table: its surface sample at z ≥ −tol and
 its top-down grasp above z = 0.
@@ -57,21 +57,46 @@ def _check_shard(sets: GraspSets, shard: dict) -> list[str]:
     if digest != shard["sha256"]:
         problems.append(f"{path}: sha256 {digest[:12]}… does not match the manifest's {shard['sha256'][:12]}…")
     try:
-        table = pq.read_table(pa.BufferReader(data))
+        file = pq.ParquetFile(pa.BufferReader(data))
+        table = file.read()
     except (pa.ArrowException, OSError) as e:
         return problems + [f"{path}: not readable as Parquet ({e})"]
     if not table.schema.equals(SCHEMA, check_metadata=False):
         return problems + [f"{path}: schema differs from version {sets.manifest['schema_version']}"]
+    if (table.num_rows, file.num_row_groups) != (shard["rows"], shard["row_groups"]):
+        problems.append(f"{path}: {table.num_rows} rows in {file.num_row_groups} row groups, the manifest says "
+                        f"{shard['rows']} in {shard['row_groups']}")
     ids = table.column("object_id").to_pylist()
     if ids != shard["objects"]:
         problems.append(f"{path}: objects {ids} differ from the manifest's {shard['objects']}")
-    for record in table_records(table):
-        missing = [rel for rel in (record["object_xml"], record["object_usd"], record["mesh_obj"], *record["hulls"])
-                   if not sets.fs.exists(posixpath.join(sets.root, rel))]
-        if missing:
-            problems.append(f"{path}: {record['object_id']}: missing asset files: {', '.join(missing[:3])}")
-        problems += [f"{path}: {record['object_id']}: {p}" for p in check_record(record)]
+    for row in range(table.num_rows):
+        problems += [f"{path}: {ids[row]}: {p}" for p in _check_row(sets, table.slice(row, 1))]
     return problems
+
+
+def _item_sizes(row: pa.Table) -> list[str]:
+    """Per-grasp and per-reference lists whose length is not a whole number of items."""
+    bad = []
+    for field in SCHEMA:
+        dims = shape(field)
+        if dims and isinstance(dims[0], str):
+            size = int(np.prod(dims[1:], dtype=np.int64))
+            length = len(row.column(field.name)[0])
+            if length % size:
+                bad.append(f"{field.name} holds {length} values, not a multiple of {size}")
+    return bad
+
+
+def _check_row(sets: GraspSets, row: pa.Table) -> list[str]:
+    """One row's problems; a row too broken to read as a record is one problem, not a crash."""
+    bad = _item_sizes(row)
+    if bad:
+        return bad
+    record = next(table_records(row))
+    missing = [rel for rel in (record["object_xml"], record["object_usd"], record["mesh_obj"], *record["hulls"])
+               if not sets.fs.exists(posixpath.join(sets.root, rel))]
+    problems = [f"missing asset files: {', '.join(missing[:3])}"] if missing else []
+    return problems + check_record(record)
 
 
 def _rigid(T: np.ndarray) -> bool:
@@ -95,7 +120,7 @@ def check_record(record: dict) -> list[str]:
             lengths.setdefault(dims[0], {})[field.name] = len(record[field.name])
     for group, by_column in lengths.items():
         if len(set(by_column.values())) > 1:
-            problems.append(f"{group} columns differ in length: {by_column}")
+            return problems + [f"{group} columns differ in length: {by_column}"]
     for name in POSE_COLUMNS:
         if not _rigid(record[name]):
             problems.append(f"{name}: not a rigid transform (rotation not orthonormal with det +1, or bottom row not 0 0 0 1)")
