@@ -33,7 +33,7 @@ def test_a_reference_is_graspable_and_keeps_its_own_grasp(record):
     refs = r["ref_T_world_obj"].astype(np.float64)
     dbar, nearest, grasps = states.label(refs, r)
     assert np.array_equal(nearest, np.arange(len(refs)))
-    assert np.all(dbar <= 1e-9)  # D to itself is 0, and d_soft ≤ the minimum
+    assert np.all(dbar <= 1e-6)  # D to itself is 0 (1e-9 after the gradient clamp), and d_soft ≤ the minimum
     np.testing.assert_allclose(grasps, r["ref_T_world_grasp"], atol=1e-5)
 
 
