@@ -31,3 +31,23 @@ def ycb_mesh(mirror, tmp_path_factory):
         return target
 
     return extract
+
+
+@pytest.fixture(scope="session")
+def primitives_build(tmp_path_factory):
+    """make(objects, seed) builds those primitives through every stage, with 80 grasp candidates
+    each (enough for references, quick), and returns the build folder."""
+    from gomp_data.datasets import open_source
+    from gomp_data.pipelines.executors import LocalExecutor
+    from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
+    from gomp_data.pipelines.stages import default_params
+
+    def make(objects: list[str], seed: int = 0) -> Path:
+        out = tmp_path_factory.mktemp("primitives")
+        params = default_params()
+        params["grasps"]["candidates"] = 80
+        config = BuildConfig(out=out, stages=resolve_stages(["shards"]), params=params, seed=seed)
+        build(open_source("primitives"), config, LocalExecutor(2), only=objects)
+        return out
+
+    return make

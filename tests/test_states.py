@@ -8,19 +8,11 @@ import trimesh
 
 from gomp import states
 from gomp_data import shards
-from gomp_data.datasets import open_source
-from gomp_data.pipelines.executors import LocalExecutor
-from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
-from gomp_data.pipelines.stages import default_params
 
 
 @pytest.fixture(scope="module")
-def record(tmp_path_factory):
-    out = tmp_path_factory.mktemp("states")
-    params = default_params()
-    params["grasps"]["candidates"] = 80
-    config = BuildConfig(out=out, stages=resolve_stages(["shards"]), params=params, seed=5)
-    build(open_source("primitives"), config, LocalExecutor(1), only=["cracker_box"])
+def record(primitives_build):
+    out = primitives_build(["cracker_box"], seed=5)
     return shards.open(str(out)).record("cracker_box"), out
 
 

@@ -1,0 +1,132 @@
+"""`gomp train --task field`: samples from a build's graspable sets, training, checkpoints, loss plot.
+
+Objects are split into training and validation by a seeded permutation of their ids. Each
+object gives `states` states (half random resting poses, half perturbed references, see
+`gomp.states`), each seen as one partial cloud. The checkpoint holds the weights, the network
+and training configuration, the split, the shard hashes it was trained on, and the loss history.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from gomp.field_net import FieldNet, FieldNetConfig, loss, targets
+from gomp.observations import partial_cloud
+from gomp.states import object_states
+from gomp_data.shards import GraspSets
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    states: int = 200
+    """States per object (half resting, half perturbed references)."""
+    validation_fraction: float = 0.2
+    epochs: int = 30
+    batch_size: int = 64
+    learning_rate: float = 1e-3
+    seed: int = 0
+
+
+def split(object_ids: list[str], fraction: float, seed: int) -> tuple[list[str], list[str]]:
+    """(training, validation) ids: a seeded permutation, at least one validation object."""
+    order = np.random.default_rng(seed).permutation(len(object_ids))
+    held = max(1, int(round(fraction * len(object_ids))))
+    ids = [object_ids[i] for i in order]
+    return sorted(ids[held:]), sorted(ids[:held])
+
+
+def samples(sets: GraspSets, object_ids: list[str], states: int, seed: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Partial clouds [M, 512, 3] of every object's states, and their targets."""
+    clouds, dbar, grasps = [], [], []
+    for object_id in object_ids:
+        record = sets.record(object_id)
+        rng = np.random.default_rng([seed, int.from_bytes(object_id.encode()[:8].ljust(8, b"\0"), "little")])
+        s = object_states(record, Path(sets.root), states // 2, states - states // 2, rng)
+        mesh = trimesh.load(Path(sets.root) / record["mesh_obj"], force="mesh", process=False)
+        clouds += [partial_cloud(mesh, T, rng) for T in s.T_world_obj]
+        dbar.append(s.dbar)
+        grasps.append(s.T_world_grasp)
+    return torch.from_numpy(np.stack(clouds)), targets(np.concatenate(dbar), np.concatenate(grasps))
+
+
+def _batches(n: int, size: int, generator: torch.Generator | None):
+    order = torch.randperm(n, generator=generator) if generator is not None else torch.arange(n)
+    return [order[i:i + size] for i in range(0, n, size)]
+
+
+def evaluate(net: FieldNet, clouds: torch.Tensor, target: dict[str, torch.Tensor], batch_size: int) -> float:
+    net.eval()
+    total = 0.0
+    with torch.no_grad():
+        for idx in _batches(len(clouds), batch_size, None):
+            value, _ = loss(net(clouds[idx]), {k: v[idx] for k, v in target.items()})
+            total += float(value) * len(idx)
+    return total / len(clouds)
+
+
+def train(sets: GraspSets, out: Path, config: TrainConfig = TrainConfig(), net_config: FieldNetConfig = FieldNetConfig(),
+          progress: Callable[[int, float, float], None] | None = None) -> dict:
+    """Train, keep the checkpoint of the best validation loss at `out`, plot the losses beside it."""
+    torch.manual_seed(config.seed)
+    training, validation = split(sets.object_ids, config.validation_fraction, config.seed)
+    train_x, train_y = samples(sets, training, config.states, config.seed)
+    val_x, val_y = samples(sets, validation, config.states, config.seed + 1)
+    net = FieldNet(net_config)
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    generator = torch.Generator().manual_seed(config.seed)
+    history: dict[str, list[float]] = {"train": [], "validation": []}
+    best = float("inf")
+    meta = {"task": "field", "config": asdict(config), "net": net_config.to_dict(), "training_objects": training,
+            "validation_objects": validation, "shards": {s["path"]: s["sha256"] for s in sets.shards}}
+    for epoch in range(config.epochs):
+        net.train()
+        running = 0.0
+        for idx in _batches(len(train_x), config.batch_size, generator):
+            value, _ = loss(net(train_x[idx]), {k: v[idx] for k, v in train_y.items()})
+            optimiser.zero_grad()
+            value.backward()
+            optimiser.step()
+            running += float(value.detach()) * len(idx)
+        history["train"].append(running / len(train_x))
+        history["validation"].append(evaluate(net, val_x, val_y, config.batch_size))
+        if history["validation"][-1] < best:
+            best = history["validation"][-1]
+            torch.save({"state_dict": net.state_dict(), **meta, "epoch": epoch, "history": history}, out)
+        if progress:
+            progress(epoch, history["train"][-1], history["validation"][-1])
+    plot_losses(history, out.with_suffix(".png"))
+    (out.with_suffix(".json")).write_text(json.dumps({**meta, "history": history, "best_validation": best}, indent=2))
+    return history
+
+
+def plot_losses(history: dict[str, list[float]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=90)
+    for name, values in history.items():
+        ax.plot(range(1, len(values) + 1), values, label=name)
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss")
+    ax.set_title("100 Huber(d̄) + 100 MSE(position) + 10 MSE(6D)", fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def load(checkpoint: Path) -> tuple[FieldNet, dict]:
+    data = torch.load(checkpoint, weights_only=True)
+    net = FieldNet(FieldNetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["net"].items()}))
+    net.load_state_dict(data["state_dict"])
+    return net.eval(), data
