@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import trimesh
 from scipy.spatial.transform import Rotation
 
 from gomp.field import LAMBDA, TAU, anchored_distance, normalized, pose_distance
@@ -83,11 +84,10 @@ def label(T_world_obj: np.ndarray, record: dict, tau: float = TAU, lam: float = 
     return dbar.numpy(), nearest.numpy(), T_world_obj @ grasps
 
 
-def object_states(record: dict, root: Path, resting: int, perturbed: int, rng: np.random.Generator) -> States:
-    """Training states of one shard record (`root` is the build folder its asset paths are in)."""
-    from gomp_data.grasps.annotate import load_assets
-
-    _, mesh, _ = load_assets((Path(root) / record["object_xml"]).parent)
+def object_states(record: dict, root: Path, mesh: trimesh.Trimesh, resting: int, perturbed: int,
+                  rng: np.random.Generator) -> States:
+    """Training states of one shard record (`root` is the build folder its asset paths are in,
+    `mesh` its repaired mesh, which the caller also needs for the observations)."""
     poses = np.concatenate([random_resting_poses(Path(root) / record["object_xml"], mesh.vertices, resting, rng),
                             perturbed_references(np.asarray(record["ref_T_world_obj"], dtype=np.float64), perturbed, rng)])
     kind = np.concatenate([np.zeros(len(poses) - perturbed, dtype=np.int8), np.ones(perturbed, dtype=np.int8)])

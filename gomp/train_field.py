@@ -20,6 +20,7 @@ import trimesh
 from gomp.field_net import FieldNet, FieldNetConfig, loss, targets
 from gomp.observations import partial_cloud
 from gomp.states import object_states
+from gomp_data.pipelines.stage import derive_seed
 from gomp_data.shards import GraspSets
 
 
@@ -47,9 +48,9 @@ def samples(sets: GraspSets, object_ids: list[str], states: int, seed: int) -> t
     clouds, dbar, grasps = [], [], []
     for object_id in object_ids:
         record = sets.record(object_id)
-        rng = np.random.default_rng([seed, int.from_bytes(object_id.encode()[:8].ljust(8, b"\0"), "little")])
-        s = object_states(record, Path(sets.root), states // 2, states - states // 2, rng)
+        rng = np.random.default_rng(derive_seed(seed, object_id, "field-states"))
         mesh = trimesh.load(Path(sets.root) / record["mesh_obj"], force="mesh", process=False)
+        s = object_states(record, Path(sets.root), mesh, states // 2, states - states // 2, rng)
         clouds += [partial_cloud(mesh, T, rng) for T in s.T_world_obj]
         dbar.append(s.dbar)
         grasps.append(s.T_world_grasp)
