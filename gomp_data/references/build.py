@@ -113,11 +113,20 @@ def run_checks(assets: Path, grasps: Path, params: ReferenceParams, seed: int) -
     idx = np.flatnonzero(checks.stable)
     if len(idx):
         settled = checks.T_world_obj[idx]
-        top_down = nearest_top_down(settled @ G[idx])
-        checks.T_obj_grasp[idx] = np.linalg.inv(settled) @ top_down
-        trial = GraspTrial(xml, params.trial).run(checks.T_obj_grasp[idx], T_world_obj=settled)
-        checks.regrasp_ok[idx] = trial.success & (lowest_gripper_point(top_down) >= params.clearance)
+        checks.T_obj_grasp[idx], checks.regrasp_ok[idx] = top_down_trial(
+            GraspTrial(xml, params.trial), settled, settled @ G[idx], params.clearance)
     return checks
+
+
+def top_down_trial(trial: GraspTrial, T_world_obj: np.ndarray, T_world_grasp: np.ndarray,
+                   clearance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The top-down gripper's try at each object pose: the grasp turned to approach straight down,
+    then the MuJoCo trial, which must succeed with the fingertips `clearance` above the table.
+    Returns the grasps in the object frame (N, 4, 4) and whether each held (N,)."""
+    top_down = nearest_top_down(T_world_grasp)
+    T_obj_grasp = np.linalg.inv(T_world_obj) @ top_down
+    held = trial.run(T_obj_grasp, T_world_obj=T_world_obj).success
+    return T_obj_grasp, held & (lowest_gripper_point(top_down) >= clearance)
 
 
 def select(checks: Checks, keypoints: np.ndarray, params: ReferenceParams) -> tuple[np.ndarray, int]:
