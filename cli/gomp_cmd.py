@@ -1,4 +1,4 @@
-"""The `gomp` command: training on graspable sets. Exit codes: 0 done, 2 a usage error."""
+"""The `gomp` command: training on graspable sets and evaluating what it trained. Exit codes: 0 done, 2 a usage error."""
 
 from pathlib import Path
 
@@ -54,3 +54,56 @@ def train(
 
         history = train_field(sets, out, TrainConfig(states=states, epochs=epochs, seed=seed), progress=report)
     Console().print(f"best validation loss {min(history['validation']):.4f}: {out} (losses: {out.with_suffix('.png')})")
+
+
+@app.command("eval")
+def eval_(
+    checkpoint: Path = typer.Option(..., "--checkpoint", exists=True, dir_okay=False, help="A checkpoint from gomp train."),
+    graspsets: str = typer.Option(..., "--graspsets", help="The build the checkpoint was trained on."),
+    task: str = typer.Option("field", "--task", help="field: the transition-signal validation."),
+    out: Path = typer.Option(None, "--out", help="Report path stem (.json, .png, .npz); default: beside the checkpoint."),
+    poses: int = typer.Option(100, "--poses", min=0, help="Random orientations dropped per held-out object."),
+    perturbed: int = typer.Option(50, "--perturbed", min=0, help="Perturbed references per held-out object."),
+    seed: int = typer.Option(0, "--seed"),
+) -> None:
+    """Validate a trained field on its held-out objects with MuJoCo grasp trials."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from gomp.eval_field import EvalConfig, evaluate_field, write_report
+    from gomp.train_field import load
+    from gomp_data.errors import GompDataError
+    from gomp_data.shards import open as open_sets
+
+    err = Console(stderr=True)
+    if task != "field":
+        err.print(f"[bold red]error:[/] --task {task!r}: only 'field' is available")
+        raise typer.Exit(2)
+    try:
+        sets = open_sets(graspsets)
+    except GompDataError as e:
+        err.print(f"[bold red]error:[/] {e}")
+        raise typer.Exit(2)
+    net, meta = load(checkpoint)
+    missing = sorted(set(meta["validation_objects"]) - set(sets.object_ids))
+    if missing:
+        err.print(f"[bold red]error:[/] {graspsets} lacks the checkpoint's held-out objects {missing}")
+        raise typer.Exit(2)
+    if meta["shards"] != {s["path"]: s["sha256"] for s in sets.shards}:
+        err.print("[yellow]warning:[/] these shards differ from those the checkpoint was trained on")
+    if poses + perturbed == 0:
+        err.print("[bold red]error:[/] --poses and --perturbed are both 0: nothing to evaluate")
+        raise typer.Exit(2)
+    out = out or checkpoint.with_name(checkpoint.stem + "-eval")
+    objects = meta["validation_objects"]
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=err) as progress:
+        bar = progress.add_task("held-out objects", total=len(objects))
+        report, results = evaluate_field(net, sets, objects, EvalConfig(poses=poses, perturbed=perturbed, seed=seed),
+                                         progress=lambda object_id: progress.update(bar, advance=1, description=object_id))
+    write_report(report, results, out)
+    o = report["overall"]
+    Console().print(f"{o['poses']} poses of {len(objects)} held-out objects, {o['graspable']} graspable: "
+                    f"AUROC {o['auroc_predicted']:.3f} (true d̄ {o['auroc_true']:.3f}); ε = {report['epsilon']:.3f}, "
+                    f"success below ε {o['success_rate_below_epsilon']:.1%} ({o['below_epsilon']} poses); "
+                    f"{out.with_suffix('.json')}, {out.with_suffix('.png')}")

@@ -1,0 +1,169 @@
+"""`gomp eval --task field`: the paper's validation of the transition signal, in simulation.
+
+Held-out objects (the checkpoint's validation split) are dropped in random orientations and come
+to rest, and are placed at perturbed references (shifted and turned on the table, so also at
+rest): random drops alone are seldom near a reference, which leaves too few graspable poses to
+measure a separation on. The network reads each pose's partial cloud and predicts d̄ and a grasp; the pose is labelled
+graspable when the top-down gripper, executing that predicted grasp, holds the object in the
+annotator's MuJoCo trial with its fingertips above the table and its approach from above free
+(the same tests a reference passes). The report: the AUROC of −d̄ for that label, ε chosen by
+Youden's J (the threshold that best separates the classes), the trial's success rate below
+ε, and the histogram of d̄ for the two classes (the paper's figure 6). The true d̄ of each pose,
+from its references, is reported beside the prediction, to tell the field from the network.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.stats import rankdata
+
+from gomp.field import EPSILON
+from gomp.field_net import FieldNet, grasp_poses
+from gomp.observations import partial_cloud
+from gomp.states import object_states
+from gomp_data.grasps.annotate import load_assets
+from gomp_data.grasps.trial import GraspTrial
+from gomp_data.gripper import GripperCollider
+from gomp_data.pipelines.stage import derive_seed
+from gomp_data.references.build import ReferenceParams, approach_is_free, top_down_trial
+from gomp_data.shards import GraspSets
+
+
+KINDS = ("random resting poses", "perturbed references")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    poses: int = 100
+    """Random orientations dropped per held-out object (those that do not come to rest are dropped)."""
+    perturbed: int = 50
+    """Perturbed references per held-out object."""
+    seed: int = 0
+
+
+@dataclass
+class PoseResults:
+    object_id: np.ndarray
+    kind: np.ndarray
+    """(N,) 0 random resting pose, 1 perturbed reference."""
+    predicted: np.ndarray
+    """(N,) the network's d̄."""
+    true: np.ndarray
+    """(N,) d̄ from the object's references."""
+    graspable: np.ndarray
+    """(N,) the predicted grasp held in the trial."""
+
+
+def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """P(score of a random positive > score of a random negative), ties counted half
+    (the Mann–Whitney U statistic over the product of the class sizes). NaN with one class."""
+    positive = np.asarray(positive, dtype=bool)
+    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    ranks = rankdata(scores)
+    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def choose_epsilon(dbar: np.ndarray, graspable: np.ndarray) -> float:
+    """The threshold ε maximising Youden's J = P(d̄ < ε | graspable) − P(d̄ < ε | not), taken
+    midway between consecutive sorted values so that no pose sits on it."""
+    values = np.unique(dbar)
+    candidates = np.concatenate([[values[0] - 1e-6], (values[1:] + values[:-1]) / 2, [values[-1] + 1e-6]])
+    below = dbar[None, :] < candidates[:, None]
+    tpr = below[:, graspable].mean(1) if graspable.any() else np.zeros(len(candidates))
+    fpr = below[:, ~graspable].mean(1) if (~graspable).any() else np.zeros(len(candidates))
+    return float(candidates[np.argmax(tpr - fpr)])
+
+
+def predict(net: FieldNet, clouds: np.ndarray, batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """The network's d̄ (N,) and world grasp (N, 4, 4) for clouds (N, 512, 3)."""
+    dbar, grasps = [], []
+    with torch.no_grad():
+        for i in range(0, len(clouds), batch_size):
+            out = net(torch.from_numpy(clouds[i:i + batch_size]))
+            dbar.append(out["dbar"].double().numpy())
+            grasps.append(grasp_poses(out))
+    return np.concatenate(dbar), np.concatenate(grasps)
+
+
+def object_poses(net: FieldNet, sets: GraspSets, object_id: str, params: ReferenceParams, config: EvalConfig) -> PoseResults:
+    """One held-out object's random resting poses, predicted, labelled by the trial."""
+    record = sets.record(object_id)
+    rng = np.random.default_rng(derive_seed(config.seed, object_id, "field-eval"))
+    assets = Path(sets.root) / Path(record["object_xml"]).parent
+    _, mesh, hulls = load_assets(assets)
+    states = object_states(record, sets.root, mesh, config.poses, config.perturbed, rng)
+    poses = states.T_world_obj
+    clouds = np.stack([partial_cloud(mesh, T, rng) for T in poses])
+    predicted, T_world_grasp = predict(net, clouds)
+    T_obj_grasp, held = top_down_trial(GraspTrial(assets / "object.xml", params.trial), poses, T_world_grasp, params.clearance)
+    free = approach_is_free(GripperCollider(hulls), T_obj_grasp, params.pregrasp, params.approach_step)
+    return PoseResults(np.full(len(poses), object_id), states.kind, predicted, states.dbar, held & free)
+
+
+def subset(results: PoseResults, mask: np.ndarray) -> PoseResults:
+    return PoseResults(*(v[mask] for v in vars(results).values()))
+
+
+def summary(results: PoseResults, epsilon: float) -> dict:
+    """Counts, AUROC of predicted and true d̄, and the trial's success rate below ε."""
+    g, below = results.graspable, results.predicted < epsilon
+    return {"poses": int(len(g)), "graspable": int(g.sum()),
+            "auroc_predicted": auroc(-results.predicted, g), "auroc_true": auroc(-results.true, g),
+            "below_epsilon": int(below.sum()),
+            "success_rate_below_epsilon": float(g[below].mean()) if below.any() else float("nan"),
+            "success_rate_above_epsilon": float(g[~below].mean()) if (~below).any() else float("nan")}
+
+
+def evaluate_field(net: FieldNet, sets: GraspSets, object_ids: list[str], config: EvalConfig = EvalConfig(),
+                   progress=None) -> tuple[dict, PoseResults]:
+    """The report over `object_ids` (overall with ε chosen on all poses, at the default ε, per object)."""
+    params = ReferenceParams.from_dict(sets.manifest["build"]["params"]["references"])
+    parts = []
+    for object_id in object_ids:
+        parts.append(object_poses(net, sets, object_id, params, config))
+        if progress:
+            progress(object_id)
+    results = PoseResults(*(np.concatenate(f) for f in zip(*(vars(p).values() for p in parts))))
+    epsilon = choose_epsilon(results.predicted, results.graspable)
+    per_object = {p.object_id[0]: summary(p, epsilon) for p in parts}
+    per_kind = {name: summary(subset(results, results.kind == k), epsilon) for k, name in enumerate(KINDS)}
+    report = {"task": "field", "config": asdict(config), "objects": object_ids, "epsilon": epsilon,
+              "overall": summary(results, epsilon), "at_default_epsilon": {"epsilon": EPSILON, **summary(results, EPSILON)},
+              "per_kind": per_kind, "per_object": per_object}
+    return report, results
+
+
+def plot_histogram(results: PoseResults, epsilon: float, path: Path) -> None:
+    """Predicted d̄ of graspable and non-graspable poses, with ε (the paper's figure 6a)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=90)
+    bins = np.linspace(min(results.predicted.min(), 0.0), results.predicted.max(), 40)
+    for mask, name, colour in ((results.graspable, "graspable", "tab:green"), (~results.graspable, "not graspable", "tab:red")):
+        ax.hist(results.predicted[mask], bins=bins, alpha=0.6, color=colour, label=f"{name} ({int(mask.sum())})")
+    ax.axvline(epsilon, color="k", linestyle="--", label=f"ε = {epsilon:.3f}")
+    ax.set_xlabel("predicted d̄")
+    ax.set_ylabel("poses")
+    ax.set_title(f"held-out objects, random resting poses: AUROC {auroc(-results.predicted, results.graspable):.3f}", fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_report(report: dict, results: PoseResults, out: Path) -> None:
+    """`out`.json (the report), `out`.png (the histogram), `out`.npz (every pose)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(report, indent=2))
+    plot_histogram(results, report["epsilon"], out.with_suffix(".png"))
+    np.savez(out.with_suffix(".npz"), **vars(results))
