@@ -6,9 +6,9 @@ rest): random drops alone are seldom near a reference, which leaves too few gras
 measure a separation on. The network reads each pose's partial cloud and predicts d̄ and a grasp; the pose is labelled
 graspable when the top-down gripper, executing that predicted grasp, holds the object in the
 annotator's MuJoCo trial with its fingertips above the table and its approach from above free
-(the same tests a reference passes). The report: the AUROC of −d̄ for that label, ε chosen by
-Youden's J (the threshold that best separates the classes), the trial's success rate below
-ε, and the histogram of d̄ for the two classes (the paper's figure 6). The true d̄ of each pose,
+(the same tests a reference passes). The report: the AUROC of −d̄ for that label, ε (the largest
+threshold below which the trial succeeds at least PRECISION of the time), the trial's success
+rate below ε, and the histogram of d̄ for the two classes (the paper's figure 6). The true d̄ of each pose,
 from its references, is reported beside the prediction, to tell the field from the network.
 """
 
@@ -35,6 +35,10 @@ from gomp_data.shards import GraspSets
 
 
 KINDS = ("random resting poses", "perturbed references")
+PRECISION = 0.8
+"""Success rate of the trial below ε that ε is chosen for."""
+EPSILON_SWEEP = (0.05, 0.1, 0.15, 0.2, 0.3, 0.5)
+"""Thresholds the report also gives the success rate below, for a user who wants a precision."""
 
 
 @dataclass(frozen=True)
@@ -70,15 +74,20 @@ def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
     return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
-def choose_epsilon(dbar: np.ndarray, graspable: np.ndarray) -> float:
-    """The threshold ε maximising Youden's J = P(d̄ < ε | graspable) − P(d̄ < ε | not), taken
-    midway between consecutive sorted values so that no pose sits on it."""
-    values = np.unique(dbar)
-    candidates = np.concatenate([[values[0] - 1e-6], (values[1:] + values[:-1]) / 2, [values[-1] + 1e-6]])
-    below = dbar[None, :] < candidates[:, None]
-    tpr = below[:, graspable].mean(1) if graspable.any() else np.zeros(len(candidates))
-    fpr = below[:, ~graspable].mean(1) if (~graspable).any() else np.zeros(len(candidates))
-    return float(candidates[np.argmax(tpr - fpr)])
+def choose_epsilon(dbar: np.ndarray, graspable: np.ndarray, precision: float = PRECISION) -> float:
+    """The largest ε below which at least `precision` of the poses are graspable, taken midway
+    between consecutive distinct values so that no pose sits on it; NaN when none reaches it.
+    Set for the trigger's precision rather than the best separation (Youden's J), because a
+    transition that fires at a pose the grasp then fails costs the episode."""
+    order = np.argsort(dbar, kind="stable")
+    d, g = np.asarray(dbar)[order], np.asarray(graspable)[order]
+    rate = np.cumsum(g) / np.arange(1, len(g) + 1)
+    cut = np.append(d[1:] > d[:-1], True)  # a threshold fits after index i
+    ok = np.flatnonzero(cut & (rate >= precision))
+    if not len(ok):
+        return float("nan")
+    i = ok[-1]
+    return float((d[i] + d[i + 1]) / 2 if i + 1 < len(d) else d[i] + 1e-6)
 
 
 def predict(net: FieldNet, clouds: np.ndarray, batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
@@ -123,7 +132,8 @@ def summary(results: PoseResults, epsilon: float) -> dict:
 
 def evaluate_field(net: FieldNet, sets: GraspSets, object_ids: list[str], config: EvalConfig = EvalConfig(),
                    progress=None) -> tuple[dict, PoseResults]:
-    """The report over `object_ids` (overall with ε chosen on all poses, at the default ε, per object)."""
+    """The report over `object_ids`: overall with ε chosen on all poses, at the default ε, at a
+    sweep of ε, per kind of pose and per object."""
     params = ReferenceParams.from_dict(sets.manifest["build"]["params"]["references"])
     parts = []
     for object_id in object_ids:
@@ -134,9 +144,10 @@ def evaluate_field(net: FieldNet, sets: GraspSets, object_ids: list[str], config
     epsilon = choose_epsilon(results.predicted, results.graspable)
     per_object = {p.object_id[0]: summary(p, epsilon) for p in parts}
     per_kind = {name: summary(subset(results, results.kind == k), epsilon) for k, name in enumerate(KINDS)}
-    report = {"task": "field", "config": asdict(config), "objects": object_ids, "epsilon": epsilon,
+    sweep = {f"{e:g}": summary(results, e) for e in EPSILON_SWEEP}
+    report = {"task": "field", "config": asdict(config), "objects": object_ids, "epsilon": epsilon, "precision": PRECISION,
               "overall": summary(results, epsilon), "at_default_epsilon": {"epsilon": EPSILON, **summary(results, EPSILON)},
-              "per_kind": per_kind, "per_object": per_object}
+              "by_epsilon": sweep, "per_kind": per_kind, "per_object": per_object}
     return report, results
 
 

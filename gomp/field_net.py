@@ -1,13 +1,20 @@
 """The network that reads a partial point cloud and predicts graspability (paper §4.3, appendix).
 
-A PointNet (shared per-point MLP, max pool) over the 512 points centred on their centroid, and
-one head, which also reads the centroid's offset from the workspace centre, for d̄ and the grasp
-of the nearest reference (position relative to the centroid and the 6D rotation, Zhou et al.
-2019). Centring makes the shape features the same wherever the object lies; with world-frame
-points the grasp position was 20–40 mm off on held-out objects near their references. The paper's losses: Huber on d̄ (weight 100), MSE on the grasp
-position (100) and on the 6D rotation (10). The Panda hand is symmetric under a half turn about
-its approach axis, so grasps are canonicalised before the loss: the turn whose closing axis
-points to +y in the world.
+A PointNet (shared per-point MLP, max pool) over the 512 points, each given both relative to the
+cloud's centroid (the shape, the same wherever the object lies) and to the workspace centre
+(where it lies, which d̄ depends on), and one head for d̄ and the grasp of the nearest reference:
+its position relative to the centroid and its 6D rotation (Zhou et al. 2019). The paper's
+losses: Huber on d̄ (weight 100), MSE on the grasp position (100) and on the 6D rotation (10).
+The Panda hand is symmetric under a half turn about its approach axis, so the rotation's MSE is
+taken to the nearer of the two equivalent grasps; a fixed canonical turn instead would make
+nearly equal grasps either side of its cut opposite targets, which MSE averages to nothing.
+
+Where this departs from the paper: the head predicts K grasp hypotheses and a score for each, and
+the paper's grasp losses apply to the hypothesis nearest the target (winner-takes-all, Rupprecht
+et al. 2017), while a cross-entropy teaches the scores which one that is; the grasp executed is
+the best-scored hypothesis. One regression head averages the grasps of references the cloud
+cannot tell apart: for a bowl, any point of the rim, so it predicted the bowl's centre (13 mm
+from it where the targets were 59 mm out, on the rim) and no held-out bowl pose was graspable.
 """
 
 from __future__ import annotations
@@ -27,6 +34,8 @@ W_DISTANCE, W_POSITION, W_ROTATION = 100.0, 100.0, 10.0
 class FieldNetConfig:
     widths: tuple[int, ...] = (64, 128, 256)
     head: int = 128
+    hypotheses: int = 4
+    """Grasp hypotheses K."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -36,38 +45,40 @@ class FieldNet(nn.Module):
     def __init__(self, config: FieldNetConfig = FieldNetConfig()) -> None:
         super().__init__()
         self.config = config
-        layers, width = [], 3
+        layers, width = [], 6
         for out in config.widths:
             layers += [nn.Linear(width, out), nn.LayerNorm(out), nn.ReLU()]
             width = out
         self.points = nn.Sequential(*layers)
-        self.head = nn.Sequential(nn.Linear(width + 3, config.head), nn.ReLU(), nn.Linear(config.head, 10))
+        self.head = nn.Sequential(nn.Linear(width, config.head), nn.ReLU(), nn.Linear(config.head, 1 + 10 * config.hypotheses))
 
     def forward(self, clouds: torch.Tensor) -> dict[str, torch.Tensor]:
-        """clouds [B, N, 3] world frame → d̄ [B], grasp position [B, 3] (world), 6D rotation [B, 6]."""
-        centroid = clouds.mean(1)
-        features = self.points(clouds - centroid[:, None]).max(1).values
-        offset = centroid - torch.as_tensor(WORKSPACE_CENTRE, dtype=clouds.dtype, device=clouds.device)
-        out = self.head(torch.cat([features, offset], 1))
-        return {"dbar": out[:, 0], "position": out[:, 1:4] + centroid, "rotation6d": out[:, 4:]}
-
-
-def canonical_grasps(T_world_grasp: np.ndarray) -> np.ndarray:
-    """The half turn about the approach axis that makes the closing axis (x) point to +y (to +x
-    when it is level with the world x axis)."""
-    T = np.array(T_world_grasp, dtype=np.float64)
-    x = T[:, :3, 0]
-    flip = (x[:, 1] < 0) | ((x[:, 1] == 0) & (x[:, 0] < 0))
-    T[flip, :3, :2] *= -1
-    return T
+        """clouds [B, N, 3] world frame → d̄ [B]; K hypotheses: positions [B, K, 3] (world), 6D
+        rotations [B, K, 6], scores [B, K]; and the best-scored one: position [B, 3], rotation6d [B, 6]."""
+        centroid = clouds.mean(1, keepdim=True)
+        centre = torch.as_tensor(WORKSPACE_CENTRE, dtype=clouds.dtype, device=clouds.device)
+        features = self.points(torch.cat([clouds - centroid, clouds - centre], 2)).max(1).values
+        out = self.head(features)
+        grasps = out[:, 1:].reshape(len(out), self.config.hypotheses, 10)
+        positions, rotations, scores = grasps[..., :3] + centroid, grasps[..., 3:9], grasps[..., 9]
+        best = scores.argmax(1)
+        rows = torch.arange(len(out), device=out.device)
+        return {"dbar": out[:, 0], "positions": positions, "rotations6d": rotations, "scores": scores,
+                "position": positions[rows, best], "rotation6d": rotations[rows, best]}
 
 
 def targets(dbar: np.ndarray, T_world_grasp: np.ndarray) -> dict[str, torch.Tensor]:
     """Training targets from field labels: d̄, grasp position, 6D rotation (first two columns)."""
-    T = canonical_grasps(T_world_grasp)
+    T = np.asarray(T_world_grasp, dtype=np.float64)
     return {"dbar": torch.as_tensor(dbar, dtype=torch.float32),
             "position": torch.as_tensor(T[:, :3, 3], dtype=torch.float32),
             "rotation6d": torch.as_tensor(T[:, :3, :2].transpose(0, 2, 1).reshape(-1, 6), dtype=torch.float32)}
+
+
+def symmetric_rotation_mse(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per-sample MSE (over the last axis) of the 6D rotation to the nearer of the two equivalent
+    grasps: a half turn about the approach axis negates both columns, the same grasp."""
+    return torch.minimum(((predicted - target) ** 2).mean(-1), ((predicted + target) ** 2).mean(-1))
 
 
 def grasp_poses(prediction: dict[str, torch.Tensor]) -> np.ndarray:
@@ -84,11 +95,17 @@ def grasp_poses(prediction: dict[str, torch.Tensor]) -> np.ndarray:
 
 
 def loss(prediction: dict[str, torch.Tensor], target: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-    """The paper's weighted sum, and its parts for logging."""
+    """The paper's weighted sum, its grasp terms on the winning hypothesis, plus the scores'
+    cross-entropy; and the parts for logging."""
+    position = ((prediction["positions"] - target["position"][:, None]) ** 2).mean(-1)
+    rotation = symmetric_rotation_mse(prediction["rotations6d"], target["rotation6d"][:, None])
+    winner = (W_POSITION * position + W_ROTATION * rotation).argmin(1)
+    rows = torch.arange(len(winner), device=winner.device)
     parts = {
         "distance": nn.functional.huber_loss(prediction["dbar"], target["dbar"]),
-        "position": nn.functional.mse_loss(prediction["position"], target["position"]),
-        "rotation": nn.functional.mse_loss(prediction["rotation6d"], target["rotation6d"]),
+        "position": position[rows, winner].mean(),
+        "rotation": rotation[rows, winner].mean(),
+        "selection": nn.functional.cross_entropy(prediction["scores"], winner),
     }
-    total = W_DISTANCE * parts["distance"] + W_POSITION * parts["position"] + W_ROTATION * parts["rotation"]
+    total = W_DISTANCE * parts["distance"] + W_POSITION * parts["position"] + W_ROTATION * parts["rotation"] + parts["selection"]
     return total, {k: float(v.detach()) for k, v in parts.items()}

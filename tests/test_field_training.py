@@ -15,7 +15,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from gomp.eval_field import auroc, choose_epsilon
-from gomp.field_net import FieldNet, canonical_grasps, grasp_poses, loss, targets
+from gomp.field_net import FieldNet, grasp_poses, loss, targets
 from gomp.train_field import TrainConfig, load, samples, split, train
 from gomp_data import shards
 from gomp_data.grasps.trial import GraspTrial
@@ -43,15 +43,36 @@ def test_split_is_by_object_and_seeded():
     assert split(ids, 0.2, seed=4) == (training, validation) and split(ids, 0.2, seed=5) != (training, validation)
 
 
-def test_canonical_grasp_is_the_same_grasp_turned_half_about_its_approach():
-    T = np.tile(np.eye(4), (4, 1, 1))
-    c, s = np.cos(0.5), np.sin(0.5)
-    T[2:, :2, :2] = [[c, -s], [s, c]]  # a grasp turned 0.5 rad about the vertical
-    T[[1, 3], :3, :2] *= -1  # each also turned by π about its approach axis
-    canon = canonical_grasps(T)
-    np.testing.assert_array_equal(canon[0], canon[1])
-    np.testing.assert_array_equal(canon[2], canon[3])
-    assert canon[2, 1, 0] > 0 and canon[0, 0, 0] > 0
+def hypotheses(target: dict[str, torch.Tensor], offsets: list[float], best: int) -> dict[str, torch.Tensor]:
+    """A prediction with one hypothesis per offset from the target, the `best`-th scored highest."""
+    n, k = len(target["dbar"]), len(offsets)
+    shift = torch.tensor(offsets, dtype=torch.float32)[None, :, None]
+    scores = torch.zeros(n, k)
+    scores[:, best] = 5.0
+    return {"dbar": target["dbar"], "positions": target["position"][:, None] + shift,
+            "rotations6d": target["rotation6d"][:, None] + shift, "scores": scores}
+
+
+def test_rotation_loss_is_the_same_for_a_grasp_and_its_half_turn():
+    T = np.tile(np.eye(4), (8, 1, 1))
+    T[:, :3, :3] = Rotation.random(8, random_state=2).as_matrix()
+    turned = T.copy()
+    turned[:, :3, :2] *= -1  # the same Panda grasp, turned by π about its approach axis
+    prediction = hypotheses(targets(np.zeros(8), T), [0.01], best=0)
+    same, _ = loss(prediction, targets(np.zeros(8), T))
+    half_turn, parts = loss(prediction, targets(np.zeros(8), turned))
+    assert float(same) == pytest.approx(float(half_turn)) and parts["rotation"] == pytest.approx(1e-4, rel=1e-3)
+    other = T.copy()
+    other[:, :3, 0], other[:, :3, 1] = T[:, :3, 1], -T[:, :3, 0]  # a quarter turn is a different grasp
+    assert loss(prediction, targets(np.zeros(8), other))[1]["rotation"] > 0.1
+
+
+def test_grasp_loss_is_the_winning_hypothesis_and_scores_learn_which():
+    target = targets(np.zeros(8), np.tile(np.eye(4), (8, 1, 1)))
+    _, right = loss(hypotheses(target, [0.3, 0.01, -0.2], best=1), target)
+    _, wrong = loss(hypotheses(target, [0.3, 0.01, -0.2], best=0), target)
+    assert right["position"] == wrong["position"] == pytest.approx(1e-4, rel=1e-3)  # the 0.01 one wins either way
+    assert right["selection"] < 0.05 < 4 < wrong["selection"]
 
 
 def test_grasp_poses_invert_the_6d_targets():
@@ -59,7 +80,7 @@ def test_grasp_poses_invert_the_6d_targets():
     T[:, :3, :3] = Rotation.random(50, random_state=1).as_matrix()
     T[:, :3, 3] = np.random.default_rng(1).normal(size=(50, 3))
     target = targets(np.zeros(50), T)
-    np.testing.assert_allclose(grasp_poses(target), canonical_grasps(T), atol=1e-6)
+    np.testing.assert_allclose(grasp_poses(target), T, atol=1e-6)
 
 
 def test_auroc_is_the_pairwise_ordering_probability():
@@ -71,11 +92,15 @@ def test_auroc_is_the_pairwise_ordering_probability():
     assert np.isnan(auroc(scores, np.ones(300, dtype=bool)))
 
 
-def test_epsilon_separates_separable_distances():
+def test_epsilon_is_the_largest_with_the_precision_below_it():
     dbar = np.array([0.05, 0.1, 0.12, 0.3, 0.5, 0.9])
     graspable = np.array([True, True, True, False, False, False])
-    epsilon = choose_epsilon(dbar, graspable)
+    epsilon = choose_epsilon(dbar, graspable, precision=0.8)
     assert 0.12 < epsilon < 0.3 and np.array_equal(dbar < epsilon, graspable)
+    assert 0.3 < choose_epsilon(dbar, graspable, precision=0.75) < 0.5  # 3 of the 4 below it
+    assert np.isnan(choose_epsilon(dbar, ~graspable, precision=0.8))
+    tied = np.array([0.1, 0.1, 0.2])
+    assert choose_epsilon(tied, np.array([True, False, False]), precision=0.5) == pytest.approx(0.15)
 
 
 def test_top_down_trial_holds_at_references_and_refuses_fingers_in_the_table(sets):
