@@ -152,7 +152,7 @@ def evaluate_field(net: FieldNet, sets: GraspSets, object_ids: list[str], config
 
 
 def plot_histogram(results: PoseResults, epsilon: float, path: Path) -> None:
-    """Predicted d̄ of graspable and non-graspable poses, with ε (the paper's figure 6a)."""
+    """Predicted d̄ of graspable and non-graspable poses, each class normalised, with ε (the paper's figure 6a)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -161,11 +161,11 @@ def plot_histogram(results: PoseResults, epsilon: float, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6, 4), dpi=90)
     bins = np.linspace(min(results.predicted.min(), 0.0), results.predicted.max(), 40)
     for mask, name, colour in ((results.graspable, "graspable", "tab:green"), (~results.graspable, "not graspable", "tab:red")):
-        ax.hist(results.predicted[mask], bins=bins, alpha=0.6, color=colour, label=f"{name} ({int(mask.sum())})")
+        ax.hist(results.predicted[mask], bins=bins, density=True, alpha=0.6, color=colour, label=f"{name} ({int(mask.sum())} poses)")
     ax.axvline(epsilon, color="k", linestyle="--", label=f"ε = {epsilon:.3f}")
     ax.set_xlabel("predicted d̄")
-    ax.set_ylabel("poses")
-    ax.set_title(f"held-out objects, random resting poses: AUROC {auroc(-results.predicted, results.graspable):.3f}", fontsize=9)
+    ax.set_ylabel("density (each class)")
+    ax.set_title(f"held-out objects at rest: AUROC {auroc(-results.predicted, results.graspable):.3f}", fontsize=9)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path)

@@ -9,12 +9,9 @@ The Panda hand is symmetric under a half turn about its approach axis, so the ro
 taken to the nearer of the two equivalent grasps; a fixed canonical turn instead would make
 nearly equal grasps either side of its cut opposite targets, which MSE averages to nothing.
 
-Where this departs from the paper: the head predicts K grasp hypotheses and a score for each, and
-the paper's grasp losses apply to the hypothesis nearest the target (winner-takes-all, Rupprecht
-et al. 2017), while a cross-entropy teaches the scores which one that is; the grasp executed is
-the best-scored hypothesis. One regression head averages the grasps of references the cloud
-cannot tell apart: for a bowl, any point of the rim, so it predicted the bowl's centre (13 mm
-from it where the targets were 59 mm out, on the rim) and no held-out bowl pose was graspable.
+One head regresses one grasp, so it averages the grasps of references the cloud cannot tell
+apart: for a bowl, any point of its rim, and it predicts the bowl's centre (BENCHMARKS.md, issue
+7, has this and the K-hypothesis head that was tried for it and did worse overall).
 """
 
 from __future__ import annotations
@@ -34,8 +31,6 @@ W_DISTANCE, W_POSITION, W_ROTATION = 100.0, 100.0, 10.0
 class FieldNetConfig:
     widths: tuple[int, ...] = (64, 128, 256)
     head: int = 128
-    hypotheses: int = 4
-    """Grasp hypotheses K."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -50,21 +45,15 @@ class FieldNet(nn.Module):
             layers += [nn.Linear(width, out), nn.LayerNorm(out), nn.ReLU()]
             width = out
         self.points = nn.Sequential(*layers)
-        self.head = nn.Sequential(nn.Linear(width, config.head), nn.ReLU(), nn.Linear(config.head, 1 + 10 * config.hypotheses))
+        self.head = nn.Sequential(nn.Linear(width, config.head), nn.ReLU(), nn.Linear(config.head, 10))
 
     def forward(self, clouds: torch.Tensor) -> dict[str, torch.Tensor]:
-        """clouds [B, N, 3] world frame → d̄ [B]; K hypotheses: positions [B, K, 3] (world), 6D
-        rotations [B, K, 6], scores [B, K]; and the best-scored one: position [B, 3], rotation6d [B, 6]."""
+        """clouds [B, N, 3] world frame → d̄ [B], grasp position [B, 3] (world), 6D rotation [B, 6]."""
         centroid = clouds.mean(1, keepdim=True)
         centre = torch.as_tensor(WORKSPACE_CENTRE, dtype=clouds.dtype, device=clouds.device)
         features = self.points(torch.cat([clouds - centroid, clouds - centre], 2)).max(1).values
         out = self.head(features)
-        grasps = out[:, 1:].reshape(len(out), self.config.hypotheses, 10)
-        positions, rotations, scores = grasps[..., :3] + centroid, grasps[..., 3:9], grasps[..., 9]
-        best = scores.argmax(1)
-        rows = torch.arange(len(out), device=out.device)
-        return {"dbar": out[:, 0], "positions": positions, "rotations6d": rotations, "scores": scores,
-                "position": positions[rows, best], "rotation6d": rotations[rows, best]}
+        return {"dbar": out[:, 0], "position": out[:, 1:4] + centroid[:, 0], "rotation6d": out[:, 4:]}
 
 
 def targets(dbar: np.ndarray, T_world_grasp: np.ndarray) -> dict[str, torch.Tensor]:
@@ -76,9 +65,9 @@ def targets(dbar: np.ndarray, T_world_grasp: np.ndarray) -> dict[str, torch.Tens
 
 
 def symmetric_rotation_mse(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Per-sample MSE (over the last axis) of the 6D rotation to the nearer of the two equivalent
-    grasps: a half turn about the approach axis negates both columns, the same grasp."""
-    return torch.minimum(((predicted - target) ** 2).mean(-1), ((predicted + target) ** 2).mean(-1))
+    """MSE of the 6D rotation to the nearer of the two equivalent grasps: a half turn about the
+    approach axis negates both columns, so the target and its negation are the same grasp."""
+    return torch.minimum(((predicted - target) ** 2).mean(1), ((predicted + target) ** 2).mean(1)).mean()
 
 
 def grasp_poses(prediction: dict[str, torch.Tensor]) -> np.ndarray:
@@ -95,17 +84,11 @@ def grasp_poses(prediction: dict[str, torch.Tensor]) -> np.ndarray:
 
 
 def loss(prediction: dict[str, torch.Tensor], target: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-    """The paper's weighted sum, its grasp terms on the winning hypothesis, plus the scores'
-    cross-entropy; and the parts for logging."""
-    position = ((prediction["positions"] - target["position"][:, None]) ** 2).mean(-1)
-    rotation = symmetric_rotation_mse(prediction["rotations6d"], target["rotation6d"][:, None])
-    winner = (W_POSITION * position + W_ROTATION * rotation).argmin(1)
-    rows = torch.arange(len(winner), device=winner.device)
+    """The paper's weighted sum, and its parts for logging."""
     parts = {
         "distance": nn.functional.huber_loss(prediction["dbar"], target["dbar"]),
-        "position": position[rows, winner].mean(),
-        "rotation": rotation[rows, winner].mean(),
-        "selection": nn.functional.cross_entropy(prediction["scores"], winner),
+        "position": nn.functional.mse_loss(prediction["position"], target["position"]),
+        "rotation": symmetric_rotation_mse(prediction["rotation6d"], target["rotation6d"]),
     }
-    total = W_DISTANCE * parts["distance"] + W_POSITION * parts["position"] + W_ROTATION * parts["rotation"] + parts["selection"]
+    total = W_DISTANCE * parts["distance"] + W_POSITION * parts["position"] + W_ROTATION * parts["rotation"]
     return total, {k: float(v.detach()) for k, v in parts.items()}

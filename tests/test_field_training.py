@@ -43,36 +43,18 @@ def test_split_is_by_object_and_seeded():
     assert split(ids, 0.2, seed=4) == (training, validation) and split(ids, 0.2, seed=5) != (training, validation)
 
 
-def hypotheses(target: dict[str, torch.Tensor], offsets: list[float], best: int) -> dict[str, torch.Tensor]:
-    """A prediction with one hypothesis per offset from the target, the `best`-th scored highest."""
-    n, k = len(target["dbar"]), len(offsets)
-    shift = torch.tensor(offsets, dtype=torch.float32)[None, :, None]
-    scores = torch.zeros(n, k)
-    scores[:, best] = 5.0
-    return {"dbar": target["dbar"], "positions": target["position"][:, None] + shift,
-            "rotations6d": target["rotation6d"][:, None] + shift, "scores": scores}
-
-
 def test_rotation_loss_is_the_same_for_a_grasp_and_its_half_turn():
     T = np.tile(np.eye(4), (8, 1, 1))
     T[:, :3, :3] = Rotation.random(8, random_state=2).as_matrix()
     turned = T.copy()
     turned[:, :3, :2] *= -1  # the same Panda grasp, turned by π about its approach axis
-    prediction = hypotheses(targets(np.zeros(8), T), [0.01], best=0)
+    prediction = {k: v + 0.01 for k, v in targets(np.zeros(8), T).items()}
     same, _ = loss(prediction, targets(np.zeros(8), T))
     half_turn, parts = loss(prediction, targets(np.zeros(8), turned))
     assert float(same) == pytest.approx(float(half_turn)) and parts["rotation"] == pytest.approx(1e-4, rel=1e-3)
     other = T.copy()
     other[:, :3, 0], other[:, :3, 1] = T[:, :3, 1], -T[:, :3, 0]  # a quarter turn is a different grasp
     assert loss(prediction, targets(np.zeros(8), other))[1]["rotation"] > 0.1
-
-
-def test_grasp_loss_is_the_winning_hypothesis_and_scores_learn_which():
-    target = targets(np.zeros(8), np.tile(np.eye(4), (8, 1, 1)))
-    _, right = loss(hypotheses(target, [0.3, 0.01, -0.2], best=1), target)
-    _, wrong = loss(hypotheses(target, [0.3, 0.01, -0.2], best=0), target)
-    assert right["position"] == wrong["position"] == pytest.approx(1e-4, rel=1e-3)  # the 0.01 one wins either way
-    assert right["selection"] < 0.05 < 4 < wrong["selection"]
 
 
 def test_grasp_poses_invert_the_6d_targets():
