@@ -51,7 +51,7 @@ def _run_shards(ctx: StageContext) -> dict:
 
 ASSETS = Stage(name="assets", version=1, requires=(), run=_run_assets)
 GRASPS = Stage(name="grasps", version=2, requires=("assets",), run=_run_grasps)
-REFERENCES = Stage(name="references", version=1, requires=("assets", "grasps"), run=_run_references)
+REFERENCES = Stage(name="references", version=2, requires=("assets", "grasps"), run=_run_references)
 SHARDS = Stage(name="shards", version=1, requires=("assets", "grasps", "references"), run=_run_shards)
 """The object's shard row; the driver then writes the shards and the manifest from the rows."""
 

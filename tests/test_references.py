@@ -150,3 +150,15 @@ def test_kept_references_reproduce_at_rest_in_a_fresh_model(reference_build):
                 mujoco.mj_step(model, data)
             assert np.linalg.norm(data.qpos[:3] - T[0, :3, 3]) < 0.05
             assert np.linalg.norm(data.qvel[:3]) < 0.01 and np.linalg.norm(data.qvel[3:6]) < 0.1
+
+
+def test_reference_grasps_leave_the_open_gripper_clear_of_the_object(reference_build):
+    """Turning a grasp to approach straight down at the settled pose can put a finger into the
+    object; such a reference is refused, as the annotator refuses a colliding candidate."""
+    from gomp_data.grasps.annotate import load_assets
+    from gomp_data.gripper import GripperCollider
+
+    for object_id in ("box", "ball", "bottle"):
+        refs = references_of(reference_build, object_id)["references"]
+        _, _, hulls = load_assets(reference_build / "objects" / object_id / "assets")
+        assert not GripperCollider(hulls).in_collision(np.array([r["T_obj_grasp"] for r in refs])).any()

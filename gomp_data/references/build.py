@@ -100,8 +100,9 @@ def run_checks(assets: Path, grasps: Path, params: ReferenceParams, seed: int) -
     G = labels["T_obj_grasp"][order]
     n = len(G)
     T_ref = rest_on_table(invert_grasps(G, params.home), mesh.vertices)
+    collider = GripperCollider(hulls)
     table_ok = (lowest_gripper_point(T_ref @ G) >= params.clearance) & approach_is_free(
-        GripperCollider(hulls), G, params.pregrasp, params.approach_step)
+        collider, G, params.pregrasp, params.approach_step)
     checks = Checks(order, T_ref, table_ok, np.tile(np.eye(4), (n, 1, 1)), *(np.full(n, np.nan) for _ in range(4)),
                     np.zeros(n, dtype=bool), G.copy(), np.zeros(n, dtype=bool))
     xml = Path(assets) / "object.xml"
@@ -114,19 +115,21 @@ def run_checks(assets: Path, grasps: Path, params: ReferenceParams, seed: int) -
     if len(idx):
         settled = checks.T_world_obj[idx]
         checks.T_obj_grasp[idx], checks.regrasp_ok[idx] = top_down_trial(
-            GraspTrial(xml, params.trial), settled, settled @ G[idx], params.clearance)
+            GraspTrial(xml, params.trial), collider, settled, settled @ G[idx], params.clearance)
     return checks
 
 
-def top_down_trial(trial: GraspTrial, T_world_obj: np.ndarray, T_world_grasp: np.ndarray,
+def top_down_trial(trial: GraspTrial, collider: GripperCollider, T_world_obj: np.ndarray, T_world_grasp: np.ndarray,
                    clearance: float) -> tuple[np.ndarray, np.ndarray]:
-    """The top-down gripper's try at each object pose: the grasp turned to approach straight down,
-    then the MuJoCo trial, which must succeed with the fingertips `clearance` above the table.
-    Returns the grasps in the object frame (N, 4, 4) and whether each held (N,)."""
+    """The top-down gripper's try at each object pose, labelled as the annotator labels a grasp:
+    the grasp turned to approach straight down must leave the open gripper clear of the object
+    (turning it can put a finger into a snug object) and hold it in the MuJoCo trial, with the
+    fingertips `clearance` above the table. Returns the grasps in the object frame (N, 4, 4) and
+    whether each passed (N,)."""
     top_down = nearest_top_down(T_world_grasp)
     T_obj_grasp = np.linalg.inv(T_world_obj) @ top_down
     held = trial.run(T_obj_grasp, T_world_obj=T_world_obj).success
-    return T_obj_grasp, held & (lowest_gripper_point(top_down) >= clearance)
+    return T_obj_grasp, held & ~collider.in_collision(T_obj_grasp) & (lowest_gripper_point(top_down) >= clearance)
 
 
 def select(checks: Checks, keypoints: np.ndarray, params: ReferenceParams) -> tuple[np.ndarray, int]:
