@@ -5,8 +5,8 @@ to rest, and are placed at perturbed references (shifted and turned on the table
 rest): random drops alone are seldom near a reference, which leaves too few graspable poses to
 measure a separation on. The network reads each pose's partial cloud and predicts d̄ and a grasp; the pose is labelled
 graspable when the top-down gripper, executing that predicted grasp, holds the object in the
-annotator's MuJoCo trial with its fingertips above the table and its approach from above free
-(the same tests a reference passes). The report: the AUROC of −d̄ for that label, ε (the largest
+annotator's MuJoCo trial, clear of the object when open (its FCL check) and with its fingertips
+above the table: the tests a reference's re-grasp passes (`top_down_trial`). The report: the AUROC of −d̄ for that label, ε (the largest
 threshold below which the trial succeeds at least PRECISION of the time), the trial's success
 rate below ε, and the histogram of d̄ for the two classes (the paper's figure 6). The true d̄ of each pose,
 from its references, is reported beside the prediction, to tell the field from the network.
@@ -30,7 +30,7 @@ from gomp_data.grasps.annotate import load_assets
 from gomp_data.grasps.trial import GraspTrial
 from gomp_data.gripper import GripperCollider
 from gomp_data.pipelines.stage import derive_seed
-from gomp_data.references.build import ReferenceParams, approach_is_free, top_down_trial
+from gomp_data.references.build import ReferenceParams, top_down_trial
 from gomp_data.shards import GraspSets
 
 
@@ -111,9 +111,9 @@ def object_poses(net: FieldNet, sets: GraspSets, object_id: str, params: Referen
     poses = states.T_world_obj
     clouds = np.stack([partial_cloud(mesh, T, rng) for T in poses])
     predicted, T_world_grasp = predict(net, clouds)
-    T_obj_grasp, held = top_down_trial(GraspTrial(assets / "object.xml", params.trial), poses, T_world_grasp, params.clearance)
-    free = approach_is_free(GripperCollider(hulls), T_obj_grasp, params.pregrasp, params.approach_step)
-    return PoseResults(np.full(len(poses), object_id), states.kind, predicted, states.dbar, held & free)
+    trial, collider = GraspTrial(assets / "object.xml", params.trial), GripperCollider(hulls)
+    _, ok = top_down_trial(trial, collider, poses, T_world_grasp, params.clearance)
+    return PoseResults(np.full(len(poses), object_id), states.kind, predicted, states.dbar, ok)
 
 
 def subset(results: PoseResults, mask: np.ndarray) -> PoseResults:

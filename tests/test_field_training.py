@@ -18,7 +18,9 @@ from gomp.eval_field import auroc, choose_epsilon
 from gomp.field_net import FieldNet, grasp_poses, loss, targets
 from gomp.train_field import TrainConfig, load, samples, split, train
 from gomp_data import shards
+from gomp_data.grasps.annotate import load_assets
 from gomp_data.grasps.trial import GraspTrial
+from gomp_data.gripper import GripperCollider
 from gomp_data.references.build import top_down_trial
 
 GOMP = str(Path(sys.executable).with_name("gomp"))
@@ -85,13 +87,13 @@ def test_epsilon_is_the_largest_with_the_precision_below_it():
     assert choose_epsilon(tied, np.array([True, False, False]), precision=0.5) == pytest.approx(0.15)
 
 
-def test_top_down_trial_holds_at_references_and_refuses_fingers_in_the_table(sets):
+def test_top_down_trial_holds_at_references_and_refuses_fingers_in_the_table_or_object(sets):
     record = sets.record("cracker_box")
     xml = Path(sets.root) / record["object_xml"]
     T_world_obj = np.asarray(record["ref_T_world_obj"], dtype=np.float64)
     T_world_grasp = np.asarray(record["ref_T_world_grasp"], dtype=np.float64)
-    trial = GraspTrial(xml)
-    T_obj_grasp, held = top_down_trial(trial, T_world_obj, T_world_grasp, clearance=0.005)
+    trial, collider = GraspTrial(xml), GripperCollider(load_assets(xml.parent)[2])
+    T_obj_grasp, held = top_down_trial(trial, collider, T_world_obj, T_world_grasp, clearance=0.005)
     assert held.all()
     np.testing.assert_allclose(T_obj_grasp, record["ref_T_obj_grasp"], atol=1e-5)
     # The same grasps with object and hand sunk until the TCP is 2 mm above the table: the trial
@@ -99,7 +101,12 @@ def test_top_down_trial_holds_at_references_and_refuses_fingers_in_the_table(set
     sink = np.eye(4)[None].repeat(len(T_world_grasp), 0)
     sink[:, 2, 3] = 0.002 - T_world_grasp[:, 2, 3]
     assert trial.run(T_obj_grasp, sink @ T_world_obj).success.all()
-    assert not top_down_trial(trial, sink @ T_world_obj, sink @ T_world_grasp, clearance=0.005)[1].any()
+    assert not top_down_trial(trial, collider, sink @ T_world_obj, sink @ T_world_grasp, clearance=0.005)[1].any()
+    # The same grasps shifted half the stroke along the closing axis: a finger is in the object.
+    shift = np.eye(4)
+    shift[0, 3] = 0.04
+    assert collider.in_collision(T_obj_grasp @ shift).all()
+    assert not top_down_trial(trial, collider, T_world_obj, T_world_grasp @ shift, clearance=0.005)[1].any()
 
 
 def test_training_lowers_both_losses_and_the_checkpoint_reloads(sets, trained):
