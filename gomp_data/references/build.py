@@ -128,8 +128,10 @@ def top_down_trial(trial: GraspTrial, collider: GripperCollider, T_world_obj: np
     whether each passed (N,)."""
     top_down = nearest_top_down(T_world_grasp)
     T_obj_grasp = np.linalg.inv(T_world_obj) @ top_down
-    held = trial.run(T_obj_grasp, T_world_obj=T_world_obj).success
-    return T_obj_grasp, held & ~collider.in_collision(T_obj_grasp) & (lowest_gripper_point(top_down) >= clearance)
+    ok = ~collider.in_collision(T_obj_grasp) & (lowest_gripper_point(top_down) >= clearance)
+    idx = np.flatnonzero(ok)  # only these are simulated, as the annotator simulates only free candidates
+    ok[idx] = trial.run(T_obj_grasp[idx], T_world_obj=T_world_obj[idx]).success
+    return T_obj_grasp, ok
 
 
 def select(checks: Checks, keypoints: np.ndarray, params: ReferenceParams) -> tuple[np.ndarray, int]:
