@@ -3,13 +3,13 @@
 Held-out objects (the checkpoint's validation split) are dropped in random orientations and come
 to rest, and are placed at perturbed references (shifted and turned on the table, so also at
 rest): random drops alone are seldom near a reference, which leaves too few graspable poses to
-measure a separation on. The network reads each pose's partial cloud and predicts d̄ and a grasp; the pose is labelled
-graspable when the top-down gripper, executing that predicted grasp, holds the object in the
-annotator's MuJoCo trial, clear of the object when open (its FCL check) and with its fingertips
-above the table: the tests a reference's re-grasp passes (`top_down_trial`). The report: the AUROC of −d̄ for that label, ε (the largest
-threshold below which the trial succeeds at least PRECISION of the time), the trial's success
-rate below ε, and the histogram of d̄ for the two classes (the paper's figure 6). The true d̄ of each pose,
-from its references, is reported beside the prediction, to tell the field from the network.
+measure a separation on. The network reads each pose's partial cloud and predicts d̄ and a
+grasp; the pose is graspable when that grasp, executed top-down, passes the tests of a
+reference's re-grasp (`top_down_trial`: the open gripper clear of the object, the annotator's
+MuJoCo trial, the fingertips above the table). The report: the AUROC of −d̄ for that label, ε
+(the threshold of the best F_0.5 score, precision counted twice), the trial's success rate
+below ε, and the histogram of d̄ for the two classes (the paper's figure 6). The true d̄ of each
+pose, from its references, is reported beside the prediction, to tell the field from the network.
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ from gomp_data.shards import GraspSets
 
 
 KINDS = ("random resting poses", "perturbed references")
-PRECISION = 0.8
-"""Success rate of the trial below ε that ε is chosen for."""
+BETA = 0.5
+"""ε maximises F_β of the trigger: 0.5 counts precision twice as much as recall."""
 EPSILON_SWEEP = (0.05, 0.1, 0.15, 0.2, 0.3, 0.5)
 """Thresholds the report also gives the success rate below, for a user who wants a precision."""
 
@@ -74,19 +74,20 @@ def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
     return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
-def choose_epsilon(dbar: np.ndarray, graspable: np.ndarray, precision: float = PRECISION) -> float:
-    """The largest ε below which at least `precision` of the poses are graspable, taken midway
-    between consecutive distinct values so that no pose sits on it; NaN when none reaches it.
-    Set for the trigger's precision rather than the best separation (Youden's J), because a
-    transition that fires at a pose the grasp then fails costs the episode."""
+def choose_epsilon(dbar: np.ndarray, graspable: np.ndarray, beta: float = BETA) -> float:
+    """The threshold ε that maximises the F-score (F_β) of "d̄ < ε" as a predictor of a graspable
+    pose, taken midway between consecutive distinct values so that no pose sits on it; NaN when
+    no pose is graspable. β < 1 weighs precision above recall: a transition that fires at a pose
+    the grasp then fails costs the episode, one that waits costs a few more steps."""
     order = np.argsort(dbar, kind="stable")
     d, g = np.asarray(dbar)[order], np.asarray(graspable)[order]
-    rate = np.cumsum(g) / np.arange(1, len(g) + 1)
-    cut = np.append(d[1:] > d[:-1], True)  # a threshold fits after index i
-    ok = np.flatnonzero(cut & (rate >= precision))
-    if not len(ok):
+    if not g.any():
         return float("nan")
-    i = ok[-1]
+    hits = np.cumsum(g)
+    precision, recall = hits / np.arange(1, len(g) + 1), hits / hits[-1]
+    f = (1 + beta**2) * precision * recall / np.maximum(beta**2 * precision + recall, 1e-12)
+    f[np.append(d[1:] == d[:-1], False)] = -1.0  # no threshold fits between equal values
+    i = int(np.argmax(f))
     return float((d[i] + d[i + 1]) / 2 if i + 1 < len(d) else d[i] + 1e-6)
 
 
@@ -145,7 +146,7 @@ def evaluate_field(net: FieldNet, sets: GraspSets, object_ids: list[str], config
     per_object = {p.object_id[0]: summary(p, epsilon) for p in parts}
     per_kind = {name: summary(subset(results, results.kind == k), epsilon) for k, name in enumerate(KINDS)}
     sweep = {f"{e:g}": summary(results, e) for e in EPSILON_SWEEP}
-    report = {"task": "field", "config": asdict(config), "objects": object_ids, "epsilon": epsilon, "precision": PRECISION,
+    report = {"task": "field", "config": asdict(config), "objects": object_ids, "epsilon": epsilon, "epsilon_f_beta": BETA,
               "overall": summary(results, epsilon), "at_default_epsilon": {"epsilon": EPSILON, **summary(results, EPSILON)},
               "by_epsilon": sweep, "per_kind": per_kind, "per_object": per_object}
     return report, results

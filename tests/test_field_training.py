@@ -76,15 +76,18 @@ def test_auroc_is_the_pairwise_ordering_probability():
     assert np.isnan(auroc(scores, np.ones(300, dtype=bool)))
 
 
-def test_epsilon_is_the_largest_with_the_precision_below_it():
+def test_epsilon_maximises_the_precision_weighted_f_score():
     dbar = np.array([0.05, 0.1, 0.12, 0.3, 0.5, 0.9])
     graspable = np.array([True, True, True, False, False, False])
-    epsilon = choose_epsilon(dbar, graspable, precision=0.8)
+    epsilon = choose_epsilon(dbar, graspable)
     assert 0.12 < epsilon < 0.3 and np.array_equal(dbar < epsilon, graspable)
-    assert 0.3 < choose_epsilon(dbar, graspable, precision=0.75) < 0.5  # 3 of the 4 below it
-    assert np.isnan(choose_epsilon(dbar, ~graspable, precision=0.8))
+    # below 0.11: precision 1, recall 2/3; below 0.4: precision 3/4, recall 1
+    graspable = np.array([True, True, False, True, False, False])
+    assert choose_epsilon(dbar, graspable, beta=0.5) == pytest.approx(0.11)  # precision first
+    assert choose_epsilon(dbar, graspable, beta=4.0) == pytest.approx(0.4)  # recall first
+    assert np.isnan(choose_epsilon(dbar, np.zeros(6, dtype=bool)))
     tied = np.array([0.1, 0.1, 0.2])
-    assert choose_epsilon(tied, np.array([True, False, False]), precision=0.5) == pytest.approx(0.15)
+    assert choose_epsilon(tied, np.array([True, False, False])) == pytest.approx(0.15)
 
 
 def test_top_down_trial_holds_at_references_and_refuses_fingers_in_the_table_or_object(sets):
