@@ -59,7 +59,7 @@ def train(
 @app.command("eval")
 def eval_(
     checkpoint: Path = typer.Option(..., "--checkpoint", exists=True, dir_okay=False, help="A checkpoint from gomp train."),
-    graspsets: str = typer.Option(..., "--graspsets", help="The build the checkpoint was trained on."),
+    graspsets: str = typer.Option(None, "--graspsets", help="The build to evaluate on; default: the one the checkpoint was trained on."),
     task: str = typer.Option("field", "--task", help="field: the transition-signal validation."),
     out: Path = typer.Option(None, "--out", help="Report path stem (.json, .png, .npz); default: beside the checkpoint."),
     poses: int = typer.Option(100, "--poses", min=0, help="Random orientations dropped per held-out object."),
@@ -79,12 +79,16 @@ def eval_(
     if task != "field":
         err.print(f"[bold red]error:[/] --task {task!r}: only 'field' is available")
         raise typer.Exit(2)
+    net, meta = load(checkpoint)
+    graspsets = graspsets or meta.get("graspsets")
+    if not graspsets:
+        err.print(f"[bold red]error:[/] {checkpoint} does not name the build it was trained on: pass --graspsets")
+        raise typer.Exit(2)
     try:
         sets = open_sets(graspsets)
     except GompDataError as e:
         err.print(f"[bold red]error:[/] {e}")
         raise typer.Exit(2)
-    net, meta = load(checkpoint)
     missing = sorted(set(meta["validation_objects"]) - set(sets.object_ids))
     if missing:
         err.print(f"[bold red]error:[/] {graspsets} lacks the checkpoint's held-out objects {missing}")

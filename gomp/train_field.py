@@ -3,7 +3,8 @@
 Objects are split into training and validation by a seeded permutation of their ids. Each
 object gives `states` states (half random resting poses, half perturbed references, see
 `gomp.states`), each seen as one partial cloud. The checkpoint holds the weights, the network
-and training configuration, the split, the shard hashes it was trained on, and the loss history.
+and training configuration, the split, the build and shard hashes it was trained on, and the
+loss history.
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ def train(sets: GraspSets, out: Path, config: TrainConfig = TrainConfig(), net_c
     generator = torch.Generator().manual_seed(config.seed)
     history: dict[str, list[float]] = {"train": [], "validation": []}
     best = float("inf")
-    meta = {"task": "field", "config": asdict(config), "net": net_config.to_dict(), "training_objects": training,
+    meta = {"task": "field", "graspsets": sets.url, "config": asdict(config), "net": net_config.to_dict(), "training_objects": training,
             "validation_objects": validation, "shards": {s["path"]: s["sha256"] for s in sets.shards}}
     for epoch in range(config.epochs):
         net.train()

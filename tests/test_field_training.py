@@ -119,6 +119,7 @@ def test_training_lowers_both_losses_and_the_checkpoint_reloads(sets, trained):
     assert out.is_file() and out.with_suffix(".png").stat().st_size > 5000
     net, meta = load(out)
     assert meta["validation_objects"] and not set(meta["validation_objects"]) & set(meta["training_objects"])
+    assert meta["graspsets"] == str(Path(sets.root).resolve())
     assert meta["shards"] == {s["path"]: s["sha256"] for s in sets.shards}
     clouds, target = samples(sets, meta["training_objects"], 24, seed=0)
     with torch.no_grad():
@@ -137,8 +138,8 @@ def test_cli_refuses_an_unknown_task(tmp_path):
 def test_eval_labels_held_out_poses_with_trials_and_reports_consistently(sets, trained, tmp_path):
     checkpoint, _ = trained
     stem = tmp_path / "report"
-    result = subprocess.run([GOMP, "eval", "--checkpoint", str(checkpoint), "--graspsets", str(sets.root),
-                             "--poses", "6", "--perturbed", "6", "--out", str(stem)], capture_output=True, text=True)
+    result = subprocess.run([GOMP, "eval", "--checkpoint", str(checkpoint), "--poses", "6", "--perturbed", "6",
+                             "--out", str(stem)], capture_output=True, text=True)  # the build named in the checkpoint
     assert result.returncode == 0, result.stderr
     report = json.loads(stem.with_suffix(".json").read_text())
     poses = np.load(stem.with_suffix(".npz"))

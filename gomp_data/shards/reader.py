@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import posixpath
 from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Iterator, Sequence
@@ -71,6 +72,8 @@ class GraspSets:
     """A built dataset: its manifest and shards. `len()` is the number of object records."""
 
     def __init__(self, url: str, storage_options: dict | None = None) -> None:
+        self.url = str(url) if "://" in str(url) else os.path.abspath(url)
+        """Where the build is, absolute when local, so a checkpoint can name it."""
         self.fs, self.root = fsspec.core.url_to_fs(str(url), **(storage_options or {}))
         try:
             with self.fs.open(posixpath.join(self.root, MANIFEST), "rb") as f:
