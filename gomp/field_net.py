@@ -25,9 +25,6 @@ from torch import nn
 from gomp.observations import WORKSPACE_CENTRE
 
 W_DISTANCE, W_POSITION, W_ROTATION = 100.0, 100.0, 10.0
-GRASP_DBAR = 0.5
-"""The grasp is learnt only where it could be executed: far from every reference the nearest
-one's grasp, moved with the object, points sideways or up from below the table."""
 
 
 @dataclass(frozen=True)
@@ -68,9 +65,9 @@ def targets(dbar: np.ndarray, T_world_grasp: np.ndarray) -> dict[str, torch.Tens
 
 
 def symmetric_rotation_mse(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Per-state MSE of the 6D rotation to the nearer of the two equivalent grasps: a half turn
-    about the approach axis negates both columns, so the target and its negation are the same grasp."""
-    return torch.minimum(((predicted - target) ** 2).mean(1), ((predicted + target) ** 2).mean(1))
+    """MSE of the 6D rotation to the nearer of the two equivalent grasps: a half turn about the
+    approach axis negates both columns, so the target and its negation are the same grasp."""
+    return torch.minimum(((predicted - target) ** 2).mean(1), ((predicted + target) ** 2).mean(1)).mean()
 
 
 def grasp_poses(prediction: dict[str, torch.Tensor]) -> np.ndarray:
@@ -87,16 +84,11 @@ def grasp_poses(prediction: dict[str, torch.Tensor]) -> np.ndarray:
 
 
 def loss(prediction: dict[str, torch.Tensor], target: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-    """The paper's weighted sum, and its parts for logging; the grasp terms are averaged over the
-    states whose d̄ is below GRASP_DBAR (zero when a batch has none)."""
-    near = (target["dbar"] < GRASP_DBAR).float()
-    weight = near / near.sum().clamp(min=1.0)
-    position = ((prediction["position"] - target["position"]) ** 2).mean(1)
-    rotation = symmetric_rotation_mse(prediction["rotation6d"], target["rotation6d"])
+    """The paper's weighted sum, and its parts for logging."""
     parts = {
         "distance": nn.functional.huber_loss(prediction["dbar"], target["dbar"]),
-        "position": (weight * position).sum(),
-        "rotation": (weight * rotation).sum(),
+        "position": nn.functional.mse_loss(prediction["position"], target["position"]),
+        "rotation": symmetric_rotation_mse(prediction["rotation6d"], target["rotation6d"]),
     }
     total = W_DISTANCE * parts["distance"] + W_POSITION * parts["position"] + W_ROTATION * parts["rotation"]
     return total, {k: float(v.detach()) for k, v in parts.items()}
