@@ -7,6 +7,38 @@ import typer
 app = typer.Typer(help="Train on graspable sets built by gomp-data.", no_args_is_help=True, add_completion=False)
 
 
+def _error(message: str) -> typer.Exit:
+    """Print a usage error on stderr; the caller raises the returned exit (code 2)."""
+    from rich.console import Console
+
+    Console(stderr=True).print(f"[bold red]error:[/] {message}")
+    return typer.Exit(2)
+
+
+def _check_task(task: str) -> None:
+    if task != "field":
+        raise _error(f"--task {task!r}: only 'field' is available")
+
+
+def _open_sets(graspsets: str):
+    from gomp_data.errors import GompDataError
+    from gomp_data.shards import open as open_sets
+
+    try:
+        return open_sets(graspsets)
+    except GompDataError as e:
+        raise _error(str(e))
+
+
+def _progress():
+    """The progress bar both commands show on stderr."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    return Progress(*columns, console=Console(stderr=True))
+
+
 @app.command()
 def version() -> None:
     """Print the package version."""
@@ -26,27 +58,15 @@ def train(
 ) -> None:
     """Train a network on a build's graspable sets."""
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from gomp.train_field import TrainConfig, train as train_field
-    from gomp_data.errors import GompDataError
-    from gomp_data.shards import open as open_sets
 
-    err = Console(stderr=True)
-    if task != "field":
-        err.print(f"[bold red]error:[/] --task {task!r}: only 'field' is available")
-        raise typer.Exit(2)
-    try:
-        sets = open_sets(graspsets)
-    except GompDataError as e:
-        err.print(f"[bold red]error:[/] {e}")
-        raise typer.Exit(2)
+    _check_task(task)
+    sets = _open_sets(graspsets)
     if len(sets) < 2:
-        err.print(f"[bold red]error:[/] {graspsets} has {len(sets)} objects; training and validation need two or more")
-        raise typer.Exit(2)
+        raise _error(f"{graspsets} has {len(sets)} objects; training and validation need two or more")
     out.parent.mkdir(parents=True, exist_ok=True)
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=err) as progress:
+    with _progress() as progress:
         bar = progress.add_task("epochs (building samples first)", total=epochs)
 
         def report(epoch: int, train_loss: float, validation_loss: float) -> None:
@@ -68,40 +88,26 @@ def eval_(
 ) -> None:
     """Validate a trained field on its held-out objects with MuJoCo grasp trials."""
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from gomp.eval_field import EvalConfig, evaluate_field, write_report
     from gomp.train_field import load
-    from gomp_data.errors import GompDataError
-    from gomp_data.shards import open as open_sets
 
-    err = Console(stderr=True)
-    if task != "field":
-        err.print(f"[bold red]error:[/] --task {task!r}: only 'field' is available")
-        raise typer.Exit(2)
+    _check_task(task)
+    if poses + perturbed == 0:
+        raise _error("--poses and --perturbed are both 0: nothing to evaluate")
     net, meta = load(checkpoint)
     graspsets = graspsets or meta.get("graspsets")
     if not graspsets:
-        err.print(f"[bold red]error:[/] {checkpoint} does not name the build it was trained on: pass --graspsets")
-        raise typer.Exit(2)
-    try:
-        sets = open_sets(graspsets)
-    except GompDataError as e:
-        err.print(f"[bold red]error:[/] {e}")
-        raise typer.Exit(2)
-    missing = sorted(set(meta["validation_objects"]) - set(sets.object_ids))
-    if missing:
-        err.print(f"[bold red]error:[/] {graspsets} lacks the checkpoint's held-out objects {missing}")
-        raise typer.Exit(2)
-    if meta["shards"] != {s["path"]: s["sha256"] for s in sets.shards}:
-        err.print("[yellow]warning:[/] these shards differ from those the checkpoint was trained on")
-    if poses + perturbed == 0:
-        err.print("[bold red]error:[/] --poses and --perturbed are both 0: nothing to evaluate")
-        raise typer.Exit(2)
-    out = out or checkpoint.with_name(checkpoint.stem + "-eval")
+        raise _error(f"{checkpoint} does not name the build it was trained on: pass --graspsets")
+    sets = _open_sets(graspsets)
     objects = meta["validation_objects"]
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=err) as progress:
+    missing = sorted(set(objects) - set(sets.object_ids))
+    if missing:
+        raise _error(f"{graspsets} lacks the checkpoint's held-out objects {missing}")
+    if meta["shards"] != {s["path"]: s["sha256"] for s in sets.shards}:
+        Console(stderr=True).print("[yellow]warning:[/] these shards differ from those the checkpoint was trained on")
+    out = out or checkpoint.with_name(checkpoint.stem + "-eval")
+    with _progress() as progress:
         bar = progress.add_task("held-out objects", total=len(objects))
         report, results = evaluate_field(net, sets, objects, EvalConfig(poses=poses, perturbed=perturbed, seed=seed),
                                          progress=lambda object_id: progress.update(bar, advance=1, description=object_id))

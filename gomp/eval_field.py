@@ -60,7 +60,7 @@ class PoseResults:
     true: np.ndarray
     """(N,) d̄ from the object's references."""
     graspable: np.ndarray
-    """(N,) the predicted grasp held in the trial."""
+    """(N,) the predicted grasp passed `top_down_trial` (clear of the object, held, above the table)."""
 
 
 def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
@@ -103,18 +103,16 @@ def predict(net: FieldNet, clouds: np.ndarray, batch_size: int = 256) -> tuple[n
 
 
 def object_poses(net: FieldNet, sets: GraspSets, object_id: str, params: ReferenceParams, config: EvalConfig) -> PoseResults:
-    """One held-out object's random resting poses, predicted, labelled by the trial."""
+    """One held-out object's resting poses (random drops and perturbed references), predicted and labelled."""
     record = sets.record(object_id)
     rng = np.random.default_rng(derive_seed(config.seed, object_id, "field-eval"))
     assets = Path(sets.root) / Path(record["object_xml"]).parent
     _, mesh, hulls = load_assets(assets)
     states = object_states(record, sets.root, mesh, config.poses, config.perturbed, rng)
-    poses = states.T_world_obj
-    clouds = np.stack([partial_cloud(mesh, T, rng) for T in poses])
-    predicted, T_world_grasp = predict(net, clouds)
+    predicted, T_world_grasp = predict(net, np.stack([partial_cloud(mesh, T, rng) for T in states.T_world_obj]))
     trial, collider = GraspTrial(assets / "object.xml", params.trial), GripperCollider(hulls)
-    _, ok = top_down_trial(trial, collider, poses, T_world_grasp, params.clearance)
-    return PoseResults(np.full(len(poses), object_id), states.kind, predicted, states.dbar, ok)
+    _, ok = top_down_trial(trial, collider, states.T_world_obj, T_world_grasp, params.clearance)
+    return PoseResults(np.full(len(ok), object_id), states.kind, predicted, states.dbar, ok)
 
 
 def subset(results: PoseResults, mask: np.ndarray) -> PoseResults:

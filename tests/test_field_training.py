@@ -149,10 +149,9 @@ def test_eval_labels_held_out_poses_with_trials_and_reports_consistently(sets, t
     assert overall["poses"] == len(g) > 0 and overall["graspable"] == int(g.sum())
     below = poses["predicted"] < report["epsilon"]
     assert overall["below_epsilon"] == int(below.sum())
-    if below.any():
-        assert overall["success_rate_below_epsilon"] == pytest.approx(g[below].mean())
-    if 0 < g.sum() < len(g):
-        assert overall["auroc_predicted"] == pytest.approx(auroc(-poses["predicted"], g))
+    below_rate = g[below].mean() if below.any() else float("nan")
+    assert overall["success_rate_below_epsilon"] == pytest.approx(below_rate, nan_ok=True)
+    assert overall["auroc_predicted"] == pytest.approx(auroc(-poses["predicted"], g), nan_ok=True)
     assert sorted(np.unique(poses["kind"])) == [0, 1] and report["per_kind"]["perturbed references"]["poses"] == 6
     assert stem.with_suffix(".png").stat().st_size > 5000 and f"{overall['poses']} poses" in result.stdout
 
