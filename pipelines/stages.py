@@ -6,6 +6,7 @@ from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.errors import ConfigError
 from gomp_data.grasps.annotate import AnnotationParams, annotate
 from gomp_data.references.build import ReferenceParams, build_references
+from gomp_data.shards.reader import table_records
 from gomp_data.shards.row import object_row, write_row
 
 from .stage import Stage, StageContext
@@ -46,13 +47,14 @@ def _run_references(ctx: StageContext) -> dict:
 def _run_shards(ctx: StageContext) -> dict:
     row = object_row(ctx.inputs["assets"], ctx.inputs["grasps"], ctx.inputs["references"], f"objects/{ctx.spec.object_id}", ctx.seed)
     write_row(row, ctx.out_dir)
-    return {"grasps": len(row["grasp_success"][0]), "references": len(row["ref_T_world_obj"][0])}
+    record = next(table_records(row))
+    return {"grasps": len(record["grasp_success"]), "references": len(record["ref_T_world_obj"])}
 
 
 ASSETS = Stage(name="assets", version=1, requires=(), run=_run_assets)
 GRASPS = Stage(name="grasps", version=2, requires=("assets",), run=_run_grasps)
 REFERENCES = Stage(name="references", version=2, requires=("assets", "grasps"), run=_run_references)
-SHARDS = Stage(name="shards", version=1, requires=("assets", "grasps", "references"), run=_run_shards)
+SHARDS = Stage(name="shards", version=2, requires=("assets", "grasps", "references"), run=_run_shards)
 """The object's shard row; the driver then writes the shards and the manifest from the rows."""
 
 STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS, REFERENCES, SHARDS)}

@@ -113,12 +113,17 @@ def test_any_fsspec_url_reads_the_same_records(built):
 
 
 def test_shards_are_plain_parquet_for_pandas_and_duckdb(built):
-    frame = pd.read_parquet(built / "graspsets")
-    assert sorted(frame["object_id"]) == ["cracker_box", "mug", "small_cube", "soda_can"]
-    glob = str(built / "graspsets" / "*.parquet")
-    rows = duckdb.sql(f"SELECT object_id, len(ref_drift_m) AS refs, len(grasp_T_obj_grasp) / 16 AS grasps "
-                      f"FROM read_parquet('{glob}') ORDER BY object_id").fetchall()
     sets = shards.open(str(built))
+    frame = pd.read_parquet(built / "graspsets").set_index("object_id")
+    assert sorted(frame.index) == sets.object_ids
+    for record in sets:  # arrays are little-endian bytes: numpy alone decodes them
+        row = frame.loc[record["object_id"]]
+        np.testing.assert_array_equal(np.frombuffer(row["grasp_T_obj_grasp"], "<f4").reshape(-1, 4, 4), record["grasp_T_obj_grasp"])
+        np.testing.assert_array_equal(np.frombuffer(row["ref_trial_success"], "?"), record["ref_trial_success"])
+        np.testing.assert_array_equal(np.stack(row["keypoints"]).reshape(8, 3), record["keypoints"])
+    glob = str(built / "graspsets" / "*.parquet")
+    rows = duckdb.sql(f"SELECT object_id, octet_length(ref_drift_m) // 4 AS refs, octet_length(grasp_T_obj_grasp) // 64 "
+                      f"AS grasps FROM read_parquet('{glob}') ORDER BY object_id").fetchall()
     assert rows == [(r["object_id"], len(r["ref_drift_m"]), len(r["grasp_success"])) for r in sets]
 
 
@@ -208,20 +213,24 @@ def test_validate_passes_then_names_a_flipped_byte_and_broken_invariants(built, 
         return validate(str(out))
 
     def pose_and_table(a, b):
-        a["ref_T_world_obj"][0] *= 1.5  # scales the rotation's first entry
-        a["ref_T_world_obj"][11] -= 1.0  # z translation of the first reference: 1 m under the table
+        poses = np.frombuffer(a["ref_T_world_obj"], "<f4").copy()
+        poses[0] *= 1.5  # scales the rotation's first entry
+        poses[11] -= 1.0  # z translation of the first reference: 1 m under the table
+        a["ref_T_world_obj"] = poses.tobytes()
 
     problems = rewrite(pose_and_table)
     assert any(first in p and "ref_T_world_obj: not a rigid transform" in p for p in problems)
     assert any(first in p and "below the table" in p for p in problems)
 
     def lengths(a, b):
-        a["grasp_success"] = a["grasp_success"][:-1]
-        b["grasp_T_obj_grasp"] = b["grasp_T_obj_grasp"][:-1]
+        a["grasp_success"] = a["grasp_success"][:-1]  # one grasp fewer (a bool is a byte)
+        b["grasp_T_obj_grasp"] = b["grasp_T_obj_grasp"][:-4]  # one float32 fewer
+        b["surface_points"] = b["surface_points"][:-12]  # one point fewer
 
     problems = rewrite(lengths)
     assert any(first in p and "grasps columns differ in length" in p for p in problems)
     assert any(second in p and "grasp_T_obj_grasp holds" in p and "multiple of 16" in p for p in problems)
+    assert any(second in p and "surface_points holds 2997 values, not 3000" in p for p in problems)
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["shards"][1]["rows"] += 1
     (out / "manifest.json").write_text(json.dumps(manifest))

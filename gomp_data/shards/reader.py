@@ -14,12 +14,13 @@ from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Iterator, Sequence
 
 import fsspec
+from fsspec.implementations.local import LocalFileSystem
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from gomp_data.errors import GompDataError
-from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION, shape
+from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION, dtype, shape
 from gomp_data.shards.writer import MANIFEST
 
 Record = dict
@@ -33,14 +34,21 @@ def _fixed(dims: list):
     return lambda array, n: list(array.flatten().to_numpy().reshape(n, *dims))
 
 
-def _per_item(dims: list):
-    item = int(np.prod(dims[1:]))
+def item_shape(field: pa.Field) -> tuple:
+    """The numpy shape of one row's value of an array column: -1 first for per-item arrays."""
+    dims = shape(field)
+    return (-1, *dims[1:]) if dims and isinstance(dims[0], str) else tuple(dims)
 
-    def convert(array: pa.ListArray, n: int) -> list:
-        offsets = array.offsets.to_numpy()
-        offsets = (offsets - offsets[0]) // item
-        values = array.flatten().to_numpy(zero_copy_only=False).reshape(-1, *dims[1:])
-        return [values[offsets[i]:offsets[i + 1]] for i in range(n)]
+
+def _bytes(field: pa.Field):
+    """Binary array values as read-only numpy views of the column's data buffer (no copy)."""
+    kind, dims = dtype(field), item_shape(field)
+
+    def convert(array: pa.BinaryArray, n: int) -> list:
+        _, offsets, data = array.buffers()
+        ends = np.frombuffer(offsets, np.int32, n + 1, array.offset * 4)
+        raw = np.frombuffer(data, np.uint8) if data is not None else np.empty(0, np.uint8)
+        return [raw[ends[i]:ends[i + 1]].view(kind).reshape(dims) for i in range(n)]
 
     return convert
 
@@ -48,10 +56,10 @@ def _per_item(dims: list):
 def _converter(field: pa.Field):
     """How a column becomes one value per row: numpy views of the flat buffers for arrays."""
     kind = field.type
+    if dtype(field) is not None:
+        return _bytes(field)
     if pa.types.is_fixed_size_list(kind):
         return _fixed(shape(field))
-    if pa.types.is_list(kind) and kind.value_type != pa.string():
-        return _per_item(shape(field))
     if pa.types.is_floating(kind):
         return lambda array, n: list(array.to_numpy())
     return lambda array, n: array.to_pylist()
@@ -97,8 +105,14 @@ class GraspSets:
 
     @contextlib.contextmanager
     def parquet(self, shard: int) -> Iterator[pq.ParquetFile]:
-        """One shard, opened through the filesystem (closed on leaving the block)."""
-        with self.fs.open(posixpath.join(self.root, self.shards[shard]["path"]), "rb") as f:
+        """One shard, opened through the filesystem (closed on leaving the block). A local shard
+        is opened by pyarrow itself: reading through a Python file object was 1.2× slower."""
+        path = posixpath.join(self.root, self.shards[shard]["path"])
+        if isinstance(self.fs, LocalFileSystem):
+            with pq.ParquetFile(path) as file:
+                yield file
+            return
+        with self.fs.open(path, "rb") as f:
             yield pq.ParquetFile(f)
 
     def units(self) -> list[tuple[int, int]]:

@@ -16,7 +16,7 @@ import pyarrow.parquet as pq
 import trimesh
 
 from gomp_data.grasps.annotate import load_grasps
-from gomp_data.shards.schema import OBSERVATION_POINTS, SCHEMA, SURFACE_POINTS
+from gomp_data.shards.schema import OBSERVATION_POINTS, SCHEMA, SURFACE_POINTS, dtype
 
 ROW_FILE = "row.parquet"
 
@@ -29,14 +29,13 @@ def surface_samples(mesh: trimesh.Trimesh, seed: int) -> dict[str, np.ndarray]:
 
 
 def _column(field: pa.Field, value) -> pa.Array:
-    """A one-row column from a numpy value, flattening fixed arrays and per-item entries."""
+    """A one-row column from a numpy value: arrays as their little-endian bytes or flattened."""
     kind = field.type
+    if dtype(field) is not None:
+        return pa.array([np.ascontiguousarray(value, dtype=dtype(field)).tobytes()], kind)
     if pa.types.is_fixed_size_list(kind):
         flat = np.asarray(value, dtype=np.float32).ravel()
         return pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), type=kind)
-    if pa.types.is_list(kind) and kind.value_type != pa.string():
-        flat = pa.array(np.asarray(value).ravel(), kind.value_type)
-        return pa.ListArray.from_arrays(pa.array([0, len(flat)], pa.int32()), flat, type=kind)
     return pa.array([value], kind)
 
 

@@ -9,14 +9,18 @@ own epochs (the same order as `set_epoch(0), set_epoch(1), …`). Ranks get whol
 so their record counts can differ by up to one row group per slot: under DDP, wrap the loop in
 `torch.distributed.algorithms.Join` (or cap each rank's steps) rather than assume equal counts.
 
-With DataLoader workers, ask the stream for batches (`batch_size=B`, DataLoader
-`batch_size=None`): a worker hands the main process one shared-memory segment per item it
-yields, and a batch amortises it over B records (benchmarks/shards_read.py).
+Ask the stream for batches (`batch_size=B`, DataLoader `batch_size=None`): a DataLoader worker
+hands the main process one shared-memory segment per item it yields, and a batch amortises it
+over B records. On 2 cores, full records stream fastest with no workers (3,000 records/s in
+batches of 16, against 2,300 with 2 workers: creating and mapping each batch's segment costs
+more than the second decoder gains); with more cores, or fewer columns, workers pay
+(benchmarks/shards_read.py, BENCHMARKS.md).
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 import os
 from collections.abc import Iterator, Sequence
 
@@ -41,6 +45,10 @@ def to_tensors(record: Record) -> dict:
     return record | {k: v[0] for k, v in _packed(numeric).items()}
 
 
+GROUPS = {f.name: shape(f)[0] for f in SCHEMA if shape(f) and isinstance(shape(f)[0], str)}
+"""Per-item columns and the count ("grasps" or "references") their length is."""
+
+
 def collate(records: Sequence[Record]) -> dict:
     """A batch: fixed-size arrays stacked (B, ...); per-grasp and per-reference arrays
     concatenated along the first axis, with `grasps_count` / `references_count` (B,) to split
@@ -48,9 +56,9 @@ def collate(records: Sequence[Record]) -> dict:
     batch, pieces = {}, {}
     for name in records[0]:
         values = [r[name] for r in records]
-        dims = shape(SCHEMA.field(name))
-        if dims and isinstance(dims[0], str):
-            pieces.setdefault(f"{dims[0]}_count", (False, [np.array([len(v) for v in values], dtype=np.int64)]))
+        group = GROUPS.get(name)
+        if group:
+            pieces.setdefault(f"{group}_count", (False, [np.array([len(v) for v in values], dtype=np.int64)]))
             pieces[name] = (False, values)
         elif isinstance(values[0], (np.ndarray, np.generic)):
             pieces[name] = (True, values)
@@ -64,17 +72,21 @@ def _packed(pieces: dict[str, tuple[bool, list]]) -> dict[str, torch.Tensor]:
 
     With every tensor a view of one buffer, a DataLoader worker shares one memory segment per
     item instead of one per tensor (~30): with 2 workers on the YCB shards, single records went
-    from 58 to 410 records/s and batches of 16 from 1,100 to 1,500 (benchmarks/shards_read.py)."""
+    from 58 to 410 records/s and batches of 16 from 1,100 to 1,500 (benchmarks/shards_read.py).
+    In a worker the buffer is made in shared memory at once, which saves copying it there when
+    it is sent."""
     layout, offset = {}, 0
     for name, (stack, values) in pieces.items():
-        first = np.asarray(values[0])
+        first = values[0]
         dims = (len(values), *first.shape) if stack else (sum(len(v) for v in values), *first.shape[1:])
         layout[name] = (offset, first.dtype, dims)
-        offset += -(-int(np.prod(dims)) * first.dtype.itemsize // 8) * 8
+        offset += -(-math.prod(dims) * first.dtype.itemsize // 8) * 8
     buffer = torch.empty(offset, dtype=torch.uint8)
+    if get_worker_info() is not None:
+        buffer.share_memory_()
     raw, batch = buffer.numpy(), {}
     for name, (start, dtype, dims) in layout.items():
-        size = int(np.prod(dims)) * dtype.itemsize
+        size = math.prod(dims) * dtype.itemsize
         out = raw[start:start + size].view(dtype).reshape(dims)
         stack, values = pieces[name]
         (np.stack if stack else np.concatenate)(values, out=out)

@@ -2,7 +2,7 @@
 
 Every problem is one line that names the shard (and object) it is about, so `gomp-data
 validate` can print them and exit 1. The checks: the manifest's checksums, sizes, row and row
-group counts; the Parquet schema; list lengths that are whole items; per record, rigid transforms (orthonormal rotation with det +1,
+group counts; the Parquet schema; array byte lengths that make whole items; per record, rigid transforms (orthonormal rotation with det +1,
 bottom row 0 0 0 1), finite numbers, unit normals, equal per-grasp and per-reference lengths,
 scores in [0, 1], and every reference resting on the table: its surface sample at z ≥ −tol and
 its top-down grasp above z = 0.
@@ -17,8 +17,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gomp_data.shards.reader import GraspSets, table_records
-from gomp_data.shards.schema import POSE_COLUMNS, SCHEMA, shape
+from gomp_data.shards.reader import GraspSets, item_shape, table_records
+from gomp_data.shards.schema import POSE_COLUMNS, SCHEMA, dtype, shape
 
 TOLERANCE = 1e-4
 """Rotation orthonormality and normal length, for float32 values."""
@@ -75,15 +75,18 @@ def _check_shard(sets: GraspSets, shard: dict) -> list[str]:
 
 
 def _item_sizes(row: pa.Table) -> list[str]:
-    """Per-grasp and per-reference lists whose length is not a whole number of items."""
+    """Array columns whose bytes do not make their shape: not a whole number of items for
+    per-grasp and per-reference arrays, not the fixed size for the others."""
     bad = []
     for field in SCHEMA:
-        dims = shape(field)
-        if dims and isinstance(dims[0], str):
-            size = int(np.prod(dims[1:], dtype=np.int64))
-            length = len(row.column(field.name)[0])
-            if length % size:
-                bad.append(f"{field.name} holds {length} values, not a multiple of {size}")
+        if dtype(field) is None:
+            continue
+        dims = item_shape(field)
+        per_item = dims[:1] == (-1,)
+        size = int(np.prod(dims[1:] if per_item else dims, dtype=np.int64))
+        length = len(row.column(field.name)[0].as_py()) // dtype(field).itemsize
+        if (length % size) if per_item else (length != size):
+            bad.append(f"{field.name} holds {length} values, not {'a multiple of ' if per_item else ''}{size}")
     return bad
 
 

@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 
 from gomp_data.files import atomic_write_bytes, atomic_write_json, canonical_json, sha256_file
 from gomp_data.shards.row import read_row
-from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION
+from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION, dtype
 
 SHARD_DIR = "graspsets"
 MANIFEST = "manifest.json"
@@ -31,13 +31,18 @@ reads 2× slower."""
 
 
 def _compression() -> dict[str, str]:
-    """zstd for every column but the float32 arrays, which are stored plain: on the YCB shards
+    """zstd for every column but the float arrays, which are stored plain: on the YCB shards
     zstd saved 21% of their bytes and made reading them 2.3× slower (README, "Shards")."""
     sink = pa.BufferOutputStream()
     pq.write_table(SCHEMA.empty_table(), sink)
     schema = pq.ParquetFile(pa.BufferReader(sink.getvalue())).schema
     columns = [schema.column(i) for i in range(len(schema))]
-    return {c.path: "none" if c.physical_type == "FLOAT" else "zstd" for c in columns}
+
+    def floats(column) -> bool:
+        kind = dtype(SCHEMA.field(column.path.split(".")[0]))
+        return column.physical_type == "FLOAT" or (kind is not None and kind.kind == "f")
+
+    return {c.path: "none" if floats(c) else "zstd" for c in columns}
 
 
 COMPRESSION = _compression()
