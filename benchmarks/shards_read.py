@@ -93,7 +93,8 @@ def main() -> None:
               "mean_record_bytes": sum(s["bytes"] for s in sets.shards) / len(sets), "readers": {}}
     report["readers"]["pyarrow read_row_group only (2 threads)"] = decode_ceiling(sets, args.epochs)
     report["readers"]["GraspSets (numpy, 1 process)"] = epochs_of(lambda e: iter(sets), args.epochs, expected)
-    runs = [(0, None, None), (2, None, None), (0, args.batch_size, None), (2, args.batch_size, None),
+    runs = [(0, None, None), (2, None, None), (0, args.batch_size, None), (2, args.batch_size, None), (0, "row_group", None),
+            (2, "row_group", None),
             (2, args.batch_size, POLICY_COLUMNS)]
     for workers, batch, columns in runs:
         stream = GraspSetStream(str(args.out), shuffle_buffer=args.shuffle_buffer, seed=0, batch_size=batch, columns=columns)

@@ -26,6 +26,7 @@ from gomp_data.files import sha256_file
 from gomp_data.pipelines.executors import LocalExecutor, RayExecutor
 from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
 from gomp_data.pipelines.stages import default_params
+from gomp_data.shards.reader import table_records
 from gomp_data.shards.schema import SCHEMA
 from gomp_data.shards.stream import GraspSetStream, collate
 from gomp_data.shards.validate import validate
@@ -161,6 +162,17 @@ def test_batches_split_back_into_their_records(built):
         np.testing.assert_array_equal(part.numpy(), record["ref_trial_success"])
     streamed = list(DataLoader(GraspSetStream(str(built), batch_size=3), batch_size=None, num_workers=2))
     assert sorted(i for b in streamed for i in b["object_id"]) == sorted(batch["object_id"])
+    groups = list(GraspSetStream(str(built), batch_size="row_group"))  # one copy per column, same layout
+    whole = pa.concat_tables([pq.read_table(built / s["path"]) for s in shards.open(str(built)).shards])
+    assert [len(g["object_id"]) for g in groups] == [2, 2]  # objects_per_shard=2: one row group per shard
+    for group, start in zip(groups, (0, 2)):
+        expected = collate(list(table_records(whole.slice(start, 2))))
+        assert group.keys() == expected.keys()
+        for name, value in expected.items():
+            if isinstance(value, torch.Tensor):
+                assert group[name].dtype == value.dtype and torch.equal(group[name], value), name
+            else:
+                assert group[name] == value, name
 
 
 def test_rerun_rewrites_nothing_and_reshard_removes_stale_files(built, tmp_path):

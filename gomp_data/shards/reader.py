@@ -40,15 +40,23 @@ def item_shape(field: pa.Field) -> tuple:
     return (-1, *dims[1:]) if dims and isinstance(dims[0], str) else tuple(dims)
 
 
+def binary_values(array: pa.BinaryArray, kind: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+    """All rows' values of a bytes column as one read-only numpy view of its data buffer (no
+    copy), and the n + 1 row boundaries in values."""
+    _, offsets, data = array.buffers()
+    ends = np.frombuffer(offsets, np.int32, len(array) + 1, array.offset * 4)
+    count = int(ends[-1] - ends[0]) // kind.itemsize
+    values = np.frombuffer(data, kind, count, int(ends[0])) if count else np.empty(0, kind)
+    return values, (ends - ends[0]) // kind.itemsize
+
+
 def _bytes(field: pa.Field):
-    """Binary array values as read-only numpy views of the column's data buffer (no copy)."""
+    """A bytes column as one numpy view per row, shaped as the schema says."""
     kind, dims = dtype(field), item_shape(field)
 
     def convert(array: pa.BinaryArray, n: int) -> list:
-        _, offsets, data = array.buffers()
-        ends = np.frombuffer(offsets, np.int32, n + 1, array.offset * 4)
-        raw = np.frombuffer(data, np.uint8) if data is not None else np.empty(0, np.uint8)
-        return [raw[ends[i]:ends[i + 1]].view(kind).reshape(dims) for i in range(n)]
+        values, ends = binary_values(array, kind)
+        return [values[ends[i]:ends[i + 1]].reshape(dims) for i in range(n)]
 
     return convert
 
@@ -68,10 +76,16 @@ def _converter(field: pa.Field):
 CONVERTERS = {field.name: _converter(field) for field in SCHEMA}
 
 
+def one_array(column: pa.ChunkedArray) -> pa.Array:
+    """A column as one array, copied only when it has several chunks (`combine_chunks` always
+    copies: on the YCB shards that was a third of the conversion time)."""
+    return column.chunk(0) if column.num_chunks == 1 else column.combine_chunks()
+
+
 def table_records(table: pa.Table) -> Iterator[Record]:
     """Rows of a shard table as records (numpy arrays for array columns)."""
     names, n = table.column_names, table.num_rows
-    columns = [CONVERTERS[name](table.column(name).combine_chunks(), n) for name in names]
+    columns = [CONVERTERS[name](one_array(table.column(name)), n) for name in names]
     for values in zip(*columns):
         yield dict(zip(names, values))
 
@@ -119,10 +133,10 @@ class GraspSets:
         """Every (shard, row group): the pieces readers divide among workers."""
         return [(i, g) for i, s in enumerate(self.shards) for g in range(s["row_groups"])]
 
-    def records(self, units: Sequence[tuple[int, int]] | None = None, columns: Sequence[str] | None = None) -> Iterator[Record]:
-        """Records of the given units (all by default), in order. The next row group is read and
-        decoded on a background thread while this one's records are consumed (pyarrow releases
-        the GIL), which also hides a remote filesystem's latency."""
+    def tables(self, units: Sequence[tuple[int, int]] | None = None, columns: Sequence[str] | None = None) -> Iterator[pa.Table]:
+        """The row groups of the given units (all by default) as tables, in order. The next one
+        is read and decoded on a background thread while this one is consumed (pyarrow releases
+        the GIL for most of it), which also hides a remote filesystem's latency."""
         units = self.units() if units is None else list(units)
         if not units:
             return
@@ -141,7 +155,12 @@ class GraspSets:
                 table = pending.result()
                 if following is not None:
                     pending = pool.submit(read, following)
-                yield from table_records(table)
+                yield table
+
+    def records(self, units: Sequence[tuple[int, int]] | None = None, columns: Sequence[str] | None = None) -> Iterator[Record]:
+        """Records of the given units (all by default), in order."""
+        for table in self.tables(units, columns):
+            yield from table_records(table)
 
     def __iter__(self) -> Iterator[Record]:
         return self.records()

@@ -25,11 +25,12 @@ import os
 from collections.abc import Iterator, Sequence
 
 import numpy as np
+import pyarrow as pa
 import torch
 from torch.utils.data import IterableDataset, get_worker_info
 
-from gomp_data.shards.reader import GraspSets, Record
-from gomp_data.shards.schema import SCHEMA, shape
+from gomp_data.shards.reader import GraspSets, Record, binary_values, item_shape, one_array
+from gomp_data.shards.schema import SCHEMA, dtype, shape
 
 
 def _rank_and_world() -> tuple[int, int]:
@@ -45,6 +46,8 @@ def to_tensors(record: Record) -> dict:
     return record | {k: v[0] for k, v in _packed(numeric).items()}
 
 
+ROW_GROUP = "row_group"
+"""`batch_size` for batches that are whole row groups (see `GraspSetStream`)."""
 GROUPS = {f.name: shape(f)[0] for f in SCHEMA if shape(f) and isinstance(shape(f)[0], str)}
 """Per-item columns and the count ("grasps" or "references") their length is."""
 
@@ -64,6 +67,31 @@ def collate(records: Sequence[Record]) -> dict:
             pieces[name] = (True, values)
         else:
             batch[name] = values
+    return batch | _packed(pieces)
+
+
+def collate_table(table: pa.Table) -> dict:
+    """A whole row group as one batch, laid out as `collate` lays out its records, with one copy
+    per column and no per-record arrays: a bytes column's rows are already contiguous."""
+    n, batch, pieces = table.num_rows, {}, {}
+    for name in table.column_names:
+        field, column = SCHEMA.field(name), one_array(table.column(name))
+        kind = dtype(field)
+        if kind is not None:
+            values, ends = binary_values(column, kind)
+            dims = item_shape(field)
+            if name in GROUPS:
+                size = math.prod(dims[1:])
+                pieces.setdefault(f"{GROUPS[name]}_count", (False, [(np.diff(ends) // size).astype(np.int64)]))
+                pieces[name] = (False, [values.reshape(-1, *dims[1:])])
+            else:
+                pieces[name] = (False, [values.reshape(n, *dims)])
+        elif pa.types.is_fixed_size_list(field.type):
+            pieces[name] = (False, [column.flatten().to_numpy().reshape(n, *shape(field))])
+        elif pa.types.is_floating(field.type):
+            pieces[name] = (False, [column.to_numpy()])
+        else:
+            batch[name] = column.to_pylist()
     return batch | _packed(pieces)
 
 
@@ -99,11 +127,14 @@ class GraspSetStream(IterableDataset):
 
     shuffle_buffer: records held for shuffling (0: units in order, records in order).
     batch_size: yield `collate`d batches of this many records (the last may be smaller) instead
-      of single records; use it with DataLoader workers (and DataLoader `batch_size=None`).
+      of single records (with DataLoader, pass DataLoader `batch_size=None`). `"row_group"`:
+      each batch is one whole row group (16 records), made with one copy per column and twice as
+      fast; the same records then always share a batch, and `shuffle_buffer` > 0 only permutes
+      the row groups every epoch.
     columns: read only these columns (all by default).
     """
 
-    def __init__(self, url: str, shuffle_buffer: int = 0, seed: int = 0, batch_size: int | None = None,
+    def __init__(self, url: str, shuffle_buffer: int = 0, seed: int = 0, batch_size: int | str | None = None,
                  columns: Sequence[str] | None = None, storage_options: dict | None = None) -> None:
         super().__init__()
         self.url, self.storage_options = str(url), storage_options
@@ -146,11 +177,15 @@ class GraspSetStream(IterableDataset):
         epoch = self.epoch + self._worker_epochs
         if info is not None:
             self._worker_epochs += 1
-        records = self.sets.records(self.slot_units(slot, world * workers, epoch), self.columns)
-        if self.shuffle_buffer:
-            records = _shuffled(records, self.shuffle_buffer, np.random.default_rng([self.seed, epoch, slot]))
+        units = self.slot_units(slot, world * workers, epoch)
         if info is not None:  # a record or batch is one buffer: share it by name, not one descriptor per tensor
             torch.multiprocessing.set_sharing_strategy("file_system")
+        if self.batch_size == ROW_GROUP:
+            yield from map(collate_table, self.sets.tables(units, self.columns))
+            return
+        records = self.sets.records(units, self.columns)
+        if self.shuffle_buffer:
+            records = _shuffled(records, self.shuffle_buffer, np.random.default_rng([self.seed, epoch, slot]))
         if self.batch_size is None:
             yield from map(to_tensors, records)
             return
