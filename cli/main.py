@@ -15,6 +15,7 @@ from rich.table import Table
 
 from gomp_data import __version__
 from gomp_data.cli.inspection import inspect, validate
+from gomp_data.cli.sampler import sampler_app
 from gomp_data.errors import ConfigError, GompDataError
 
 app = typer.Typer(help="Build graspable sets from object meshes.", no_args_is_help=True, add_completion=False)
@@ -22,6 +23,7 @@ objects_app = typer.Typer(help="Object catalogues.", no_args_is_help=True)
 app.add_typer(objects_app, name="objects")
 grasps_app = typer.Typer(help="Grasp labels.", no_args_is_help=True)
 app.add_typer(grasps_app, name="grasps")
+app.add_typer(sampler_app, name="sampler")
 console = Console()
 err_console = Console(stderr=True)
 
@@ -82,8 +84,11 @@ def build(
     units: str = typer.Option("auto", "--units", help="Mesh units: auto (mm if larger than 3 m), m, cm, mm."),
     density: float = typer.Option(500.0, "--density", min=1e-6, help="kg/m³ for objects without a known mass."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun stages that failed with the same inputs."),
-    grasp_sampler: str = typer.Option("analytic", "--grasp-sampler", help="Grasp candidates: analytic (antipodal)."),
-    grasp_candidates: int = typer.Option(2000, "--grasp-candidates", min=1, help="Collision-free grasp candidates per object."),
+    grasp_sampler: Optional[str] = typer.Option(None, "--grasp-sampler", help="Grasp candidates: analytic (antipodal) or "
+                                                "se3dif (the diffusion sampler; the default when --grasp-checkpoint is given)."),
+    grasp_checkpoint: Optional[Path] = typer.Option(None, "--grasp-checkpoint", help="Sampler checkpoint for se3dif."),
+    grasp_candidates: int = typer.Option(2000, "--grasp-candidates", min=1, help="Collision-free grasp candidates per "
+                                         "object (analytic), or grasps sampled per object (se3dif)."),
     num_references: int = typer.Option(10, "--num-references", min=1, help="References (G) kept per object."),
     table_friction: float = typer.Option(0.5, "--table-friction", min=0.0, help="Table friction for settling."),
 ) -> None:
@@ -99,7 +104,14 @@ def build(
         source = open_source(objects, ycb_mirror=ycb_mirror)
         params = default_params()
         params["assets"].update(units=units, density=density)
-        params["grasps"].update(sampler=grasp_sampler, candidates=grasp_candidates)
+        sampler = grasp_sampler or ("se3dif" if grasp_checkpoint else "analytic")
+        params["grasps"].update(sampler=sampler, candidates=grasp_candidates)
+        if sampler == "se3dif":
+            if grasp_checkpoint is None:
+                _fail_usage("--grasp-sampler se3dif needs --grasp-checkpoint CKPT (models/se3dif-compact.pt is one)")
+            from gomp_data.grasps.se3dif.synthesize import checkpoint_params
+
+            params["grasps"]["se3dif"] = checkpoint_params(grasp_checkpoint)
         params["references"].update(num_references=num_references)
         params["references"]["settle"].update(table_friction=table_friction)
         config = BuildConfig(out=out, stages=resolve_stages(_split(stages)), params=params, seed=seed,

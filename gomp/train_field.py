@@ -23,6 +23,7 @@ from gomp.observations import partial_cloud
 from gomp.states import object_states
 from gomp_data.pipelines.stage import derive_seed
 from gomp_data.shards import GraspSets
+from gomp_data.training import plot_losses, split
 
 
 @dataclass(frozen=True)
@@ -34,14 +35,6 @@ class TrainConfig:
     batch_size: int = 64
     learning_rate: float = 1e-3
     seed: int = 0
-
-
-def split(object_ids: list[str], fraction: float, seed: int) -> tuple[list[str], list[str]]:
-    """(training, validation) ids: a seeded permutation, at least one validation object."""
-    order = np.random.default_rng(seed).permutation(len(object_ids))
-    held = max(1, int(round(fraction * len(object_ids))))
-    ids = [object_ids[i] for i in order]
-    return sorted(ids[held:]), sorted(ids[:held])
 
 
 def samples(sets: GraspSets, object_ids: list[str], states: int, seed: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -103,28 +96,9 @@ def train(sets: GraspSets, out: Path, config: TrainConfig = TrainConfig(), net_c
             torch.save({"state_dict": net.state_dict(), **meta, "epoch": epoch, "history": history}, out)
         if progress:
             progress(epoch, history["train"][-1], history["validation"][-1])
-    plot_losses(history, out.with_suffix(".png"))
+    plot_losses(history, out.with_suffix(".png"), "100 Huber(d̄) + 100 MSE(position) + 10 MSE(6D)")
     (out.with_suffix(".json")).write_text(json.dumps({**meta, "history": history, "best_validation": best}, indent=2))
     return history
-
-
-def plot_losses(history: dict[str, list[float]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=90)
-    for name, values in history.items():
-        ax.plot(range(1, len(values) + 1), values, label=name)
-    ax.set_yscale("log")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("loss")
-    ax.set_title("100 Huber(d̄) + 100 MSE(position) + 10 MSE(6D)", fontsize=9)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
 
 
 def load(checkpoint: Path) -> tuple[FieldNet, dict]:

@@ -34,8 +34,14 @@ def _run_assets(ctx: StageContext) -> dict:
 def _run_grasps(ctx: StageContext) -> dict:
     params = dict(ctx.params)
     sampler = params.pop("sampler", "analytic")
+    if sampler == "se3dif":
+        from gomp_data.grasps.se3dif.synthesize import SynthesisParams, synthesize
+
+        synthesis = {"samples": params.pop("candidates"), "trial": params.pop("trial"), **params.pop("se3dif", {})}
+        return synthesize(ctx.inputs["assets"], ctx.out_dir, SynthesisParams.from_dict(synthesis), seed=ctx.seed)
     if sampler != "analytic":
-        raise ConfigError(f"grasp sampler {sampler!r} is not available; use 'analytic'")
+        raise ConfigError(f"grasp sampler {sampler!r} is not available; use 'analytic' or 'se3dif'")
+    params.pop("se3dif", None)
     return annotate(ctx.inputs["assets"], ctx.out_dir, AnnotationParams.from_dict(params), seed=ctx.seed)
 
 

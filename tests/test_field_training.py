@@ -16,7 +16,8 @@ from scipy.spatial.transform import Rotation
 
 from gomp.eval_field import auroc, choose_epsilon
 from gomp.field_net import FieldNet, grasp_poses, loss, targets
-from gomp.train_field import TrainConfig, load, samples, split, train
+from gomp.train_field import TrainConfig, load, samples, train
+from gomp_data.training import split
 from gomp_data import shards
 from gomp_data.grasps.annotate import load_assets
 from gomp_data.grasps.trial import GraspTrial

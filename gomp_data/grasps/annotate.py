@@ -49,6 +49,17 @@ def score(results: TrialResults) -> np.ndarray:
     return np.where(results.success, 1.0 / (1.0 + slip), 0.0)
 
 
+def trial_labels(object_xml: Path, T_obj_grasp: np.ndarray, collision: np.ndarray, params: TrialParams) -> dict[str, np.ndarray]:
+    """The MuJoCo trial outcomes and score of every collision-free grasp; 0 / False for the others."""
+    free = ~collision
+    trial = GraspTrial(object_xml, params).run(T_obj_grasp[free])
+    arrays = {}
+    for name, values in {**vars(trial), "score": score(trial)}.items():
+        arrays[name] = np.zeros(len(free), dtype=values.dtype)
+        arrays[name][free] = values
+    return arrays
+
+
 def load_assets(assets: Path) -> tuple[dict, trimesh.Trimesh, list[trimesh.Trimesh]]:
     meta = json.loads((assets / "meta.json").read_text())
     mesh = trimesh.load(assets / "mesh.obj", force="mesh", process=False)
@@ -61,12 +72,8 @@ def annotate(assets: Path, out_dir: Path, params: AnnotationParams = AnnotationP
     meta, mesh, hulls = load_assets(Path(assets))
     drawn = sample_antipodal(mesh, GripperCollider(hulls), params.candidates, np.random.default_rng(seed), params.friction_cone)
     free = ~drawn.collision
-    trial = GraspTrial(Path(assets) / "object.xml", params.trial).run(drawn.T_obj_grasp[free])
-    arrays = {"T_obj_grasp": drawn.T_obj_grasp, "width": drawn.width, "contacts": drawn.contacts, "collision": drawn.collision}
-    for name, values in {**vars(trial), "score": score(trial)}.items():
-        full = np.zeros(len(free), dtype=values.dtype)
-        full[free] = values
-        arrays[name] = full
+    arrays = {"T_obj_grasp": drawn.T_obj_grasp, "width": drawn.width, "contacts": drawn.contacts, "collision": drawn.collision,
+              **trial_labels(Path(assets) / "object.xml", drawn.T_obj_grasp, drawn.collision, params.trial)}
     for name in ARRAYS:
         atomic_write_bytes(Path(out_dir) / f"{name}.npy", npy_bytes(arrays[name]))
     summary = {

@@ -1,0 +1,163 @@
+"""`gomp-data sampler`: train, sample from and evaluate the SE(3)-diffusion grasp sampler.
+Exit codes: 0 done, 2 a usage or configuration error."""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+sampler_app = typer.Typer(help="The SE(3)-diffusion grasp sampler.", no_args_is_help=True)
+console = Console()
+err_console = Console(stderr=True)
+
+
+def _usage(message: str) -> typer.Exit:
+    err_console.print(f"[bold red]error:[/] {message}")
+    return typer.Exit(2)
+
+
+def _progress() -> Progress:
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    return Progress(*columns, console=err_console)
+
+
+def _load(checkpoint: Path):
+    from gomp_data.grasps.se3dif.train import load
+
+    try:
+        return load(checkpoint)
+    except (OSError, RuntimeError, KeyError, TypeError, pickle.UnpicklingError) as e:
+        raise _usage(f"--checkpoint {checkpoint}: not a sampler checkpoint ({e})")
+
+
+@sampler_app.command("train")
+def train(
+    grasps: Path = typer.Option(..., "--grasps", help="A build folder with the grasps stage done (its labels are the data)."),
+    out: Path = typer.Option(..., "--out", help="Checkpoint file (.pt); the loss plot goes beside it (.png)."),
+    config: str = typer.Option("compact", "--config", help="compact (2-core CPU) or paper (SE(3)-DiF's size, for a GPU)."),
+    steps: int = typer.Option(6000, "--steps", min=1),
+    seed: int = typer.Option(0, "--seed"),
+    resume: bool = typer.Option(False, "--resume", help="Continue from --out when it exists."),
+) -> None:
+    """Train on a build's successful grasps, objects split into training and validation."""
+    from dataclasses import replace
+
+    from gomp_data.errors import GompDataError
+    from gomp_data.grasps.se3dif.model import CONFIGS
+    from gomp_data.grasps.se3dif.train import TrainConfig, train as run
+
+    if config not in CONFIGS:
+        raise _usage(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
+    settings = replace(TrainConfig(), steps=steps, seed=seed)
+    with _progress() as progress:
+        task = progress.add_task("loading objects", total=steps)
+
+        def report(step: int, loss: float, validation: float | None) -> None:
+            text = f"step loss {loss:.3f}" + (f", held-out {validation:.3f}" if validation is not None else "")
+            progress.update(task, completed=step, description=text)
+
+        try:
+            history = run(grasps, out, settings, CONFIGS[config], resume=resume, progress=report)
+        except GompDataError as e:
+            raise _usage(str(e))
+    console.print(f"held-out loss {history['validation'][0]:.3f} → {history['validation'][-1]:.3f} after "
+                  f"{history['step'][-1]} steps ({history['seconds'][-1]:.0f} s): {out}, {out.with_suffix('.png')}")
+
+
+@sampler_app.command("sample")
+def sample(
+    checkpoint: Path = typer.Option(..., "--checkpoint"),
+    mesh: Path = typer.Option(..., "--mesh", help="A mesh in metres; grasps come in its frame."),
+    n: int = typer.Option(100, "-n", min=1),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the grasps as (n, 4, 4) .npy."),
+    seed: int = typer.Option(0, "--seed"),
+) -> None:
+    """Sample grasps for one mesh."""
+    import time
+
+    import numpy as np
+    import trimesh
+
+    from gomp_data.grasps.se3dif.data import surface_cloud
+    from gomp_data.grasps.se3dif.sample import sample_grasps
+
+    net, _ = _load(checkpoint)
+    try:
+        shape = trimesh.load(mesh, force="mesh")
+    except (OSError, ValueError) as e:
+        raise _usage(f"--mesh {mesh}: cannot be read ({e})")
+    if not len(shape.faces):
+        raise _usage(f"--mesh {mesh}: no faces")
+    start = time.perf_counter()
+    grasps = sample_grasps(net, surface_cloud(shape, np.random.default_rng(seed)), n, seed)
+    seconds = time.perf_counter() - start
+    if out is not None:
+        np.save(out, grasps)
+    console.print(f"{n} grasps in {seconds:.2f} s ({n / seconds:.0f}/s)" + (f": {out}" if out else ""))
+
+
+@sampler_app.command("eval")
+def evaluate(
+    checkpoint: Path = typer.Option(..., "--checkpoint"),
+    objects: str = typer.Option("ycb", "--objects", help="ycb, primitives, or a folder of meshes."),
+    out: Path = typer.Option(..., "--out", help="Build folder for the objects' assets and annotator labels (reused when built)."),
+    split: str = typer.Option("validation", "--split", help="validation, training (the checkpoint's), or all."),
+    only: Optional[str] = typer.Option(None, "--only", help="Comma-separated object ids (instead of --split)."),
+    n: int = typer.Option(100, "-n", min=1, help="Grasps sampled per object."),
+    ycb_mirror: Optional[str] = typer.Option(None, "--ycb-mirror"),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1, help="Worker processes for the build."),
+    seed: int = typer.Option(0, "--seed", help="The build's seed (the labels' cache key includes it)."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Write the figures as JSON."),
+) -> None:
+    """Sample for each object, score every grasp with the annotator's collision check and
+    MuJoCo trial, and compare with the analytic candidates and random poses."""
+    from gomp_data.datasets import open_source
+    from gomp_data.errors import GompDataError
+    from gomp_data.grasps.se3dif.evaluate import evaluate_object, summarise
+    from gomp_data.pipelines.executors import make_executor
+    from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
+    from gomp_data.pipelines.stages import default_params
+
+    net, meta = _load(checkpoint)
+    splits = {"validation": meta["validation_objects"], "training": meta["training_objects"],
+              "all": meta["training_objects"] + meta["validation_objects"]}
+    if not only and split not in splits:
+        raise _usage(f"--split {split!r}: expected validation, training or all")
+    ids = [i.strip() for i in only.split(",") if i.strip()] if only else sorted(splits[split])
+    try:
+        source = open_source(objects, ycb_mirror=ycb_mirror)
+        config = BuildConfig(out=out, stages=resolve_stages(["grasps"]), params=default_params(), seed=seed)
+        outcomes = build(source, config, make_executor("local", workers, None), only=ids)
+    except GompDataError as e:
+        raise _usage(str(e))
+    ready = [o.object_id for o in outcomes if o.ok]
+    for o in outcomes:
+        if not o.ok:
+            err_console.print(f"[yellow]skipped[/] {o.object_id}: {o.stopped_at.error['message'] if o.stopped_at else 'not built'}")
+    rows = []
+    with _progress() as progress:
+        task = progress.add_task("objects", total=len(ready))
+        for object_id in ready:
+            rows.append(evaluate_object(net, out, object_id, n, seed))
+            progress.advance(task)
+    if not rows:
+        raise _usage("no object could be evaluated")
+    report = {"checkpoint": str(checkpoint), "split": "only" if only else split, "samples_per_object": n,
+              **summarise(rows), "objects": rows}
+    table = Table(title=f"{checkpoint.name} on {len(rows)} objects ({report['split']})")
+    for column in ("object", "success", "collision-free", "coverage", "EMD", "analytic", "random"):
+        table.add_column(column)
+    for r in rows + [{"object_id": "mean", **report}]:
+        table.add_row(r["object_id"], f"{r['success_rate']:.2f}", f"{r['collision_free_rate']:.2f}", f"{r['coverage']:.2f}",
+                      f"{r['emd']:.3f}", f"{r['analytic_success_rate']:.2f}", f"{r['random_success_rate']:.2f}")
+    console.print(table)
+    console.print(f"{report['grasps_per_second']:.0f} grasps/s sampled")
+    if json_out is not None:
+        json_out.write_text(json.dumps(report, indent=2) + "\n")

@@ -1,0 +1,67 @@
+"""Training data for the sampler: per object, a surface cloud, the annotator's successful grasps
+and signed-distance samples, read from a build folder's `assets` and `grasps` artifacts."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from gomp_data.files import sha256_file
+from gomp_data.grasps.annotate import load_grasps
+
+CLOUD_POINTS = 4096
+"""Surface points kept per object; each training step reads a random subset."""
+SDF_NEAR, SDF_FAR = 1500, 500
+"""Signed-distance samples near the surface (σ = 1 cm) and in the box around it (3 cm margin)."""
+
+
+@dataclass(frozen=True)
+class ObjectData:
+    object_id: str
+    cloud: np.ndarray
+    """(CLOUD_POINTS, 3) area-uniform surface points, object frame (m)."""
+    grasps: np.ndarray
+    """(N, 4, 4) the annotator's successful grasps, object frame."""
+    sdf_points: np.ndarray
+    sdf: np.ndarray
+    """Signed distance at sdf_points (m), positive outside."""
+    hashes: dict[str, str]
+
+
+def surface_cloud(mesh: trimesh.Trimesh, rng: np.random.Generator, points: int = CLOUD_POINTS) -> np.ndarray:
+    return trimesh.sample.sample_surface(mesh, points, seed=int(rng.integers(2**31)))[0]
+
+
+def signed_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """Positive outside: the closest-point distance, signed by containment (trimesh's own
+    `signed_distance` is positive inside and 2× slower)."""
+    _, distance, _ = trimesh.proximity.closest_point(mesh, points)
+    return np.where(mesh.contains(points), -distance, distance)
+
+
+def annotated_objects(build: Path, min_successes: int = 1) -> list[str]:
+    """Objects of a build whose grasps stage finished with at least `min_successes` successes."""
+    ids = []
+    for summary in sorted(Path(build).glob("objects/*/grasps/summary.json")):
+        if json.loads(summary.read_text())["successes"] >= min_successes:
+            ids.append(summary.parent.parent.name)
+    return ids
+
+
+def load_object(build: Path, object_id: str, rng: np.random.Generator) -> ObjectData:
+    folder = Path(build) / "objects" / object_id
+    mesh = trimesh.load(folder / "assets" / "mesh.obj", force="mesh", process=False)
+    labels = load_grasps(folder / "grasps")
+    good = labels["success"] & ~labels["collision"]
+    cloud = surface_cloud(mesh, rng)
+    near = cloud[rng.integers(len(cloud), size=SDF_NEAR)] + rng.normal(0.0, 0.01, (SDF_NEAR, 3))
+    low, high = mesh.bounds[0] - 0.03, mesh.bounds[1] + 0.03
+    points = np.concatenate([near, rng.uniform(low, high, (SDF_FAR, 3))])
+    meta = json.loads((folder / "assets" / "meta.json").read_text())
+    hashes = {"mesh_sha256": meta["mesh_sha256"], **{f"{n}.npy": sha256_file(folder / "grasps" / f"{n}.npy")
+                                                     for n in ("T_obj_grasp", "collision", "success")}}
+    return ObjectData(object_id, cloud, labels["T_obj_grasp"][good], points, signed_distance(mesh, points), hashes)

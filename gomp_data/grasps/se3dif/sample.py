@@ -1,0 +1,61 @@
+"""Sampling grasps by annealed Langevin dynamics on SE(3).
+
+Grasps start at uniform random rotations and translations ~ N(0, σ_max²) around the cloud's
+centre (normalised units). Over `sampling_steps` noise levels σ_k, geometric from σ_max to
+σ_min, each step moves every grasp by δ = α_k s + √α_k ξ in its tangent space, with
+α_k = σ_k² − σ_{k+1}² (the reverse step of the variance-exploding diffusion the energy was
+trained on) and s the score −∂E/∂δ; a last noise-free step δ = σ_min² s removes the remaining
+noise (Tweedie). Gradient evaluations per grasp: `sampling_steps` + 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from gomp_data.grasps.se3dif.lie import perturb, random_rotations
+from gomp_data.grasps.se3dif.model import GraspDiffusionField
+
+
+def noise_levels(net: GraspDiffusionField) -> torch.Tensor:
+    c = net.config
+    return torch.logspace(np.log10(c.sigma_max), np.log10(c.sigma_min), c.sampling_steps + 1)
+
+
+@torch.no_grad()
+def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int = 0, batch: int = 512) -> np.ndarray:
+    """(n, 4, 4) grasps (object frame, float64) for an object given by its surface cloud (m)."""
+    c = net.config
+    generator = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    points = cloud[rng.choice(len(cloud), size=c.cloud_points, replace=len(cloud) < c.cloud_points)]
+    centre = cloud.mean(axis=0)
+    shape = net.encode(torch.as_tensor(c.scale * (points - centre), dtype=torch.float32)[None])
+    sigmas = noise_levels(net)
+    out = []
+    for start in range(0, n, batch):
+        m = min(batch, n - start)
+        R = random_rotations(m, generator)[None]
+        t = c.sigma_max * torch.randn(1, m, 3, generator=generator)
+        for k in range(c.sampling_steps):
+            alpha = sigmas[k] ** 2 - sigmas[k + 1] ** 2
+            s = net.score(R, t, torch.full((1, m), float(sigmas[k])), shape)
+            R, t = perturb(R, t, alpha * s + alpha.sqrt() * torch.randn(1, m, 6, generator=generator))
+        s = net.score(R, t, torch.full((1, m), float(sigmas[-1])), shape)
+        R, t = perturb(R, t, sigmas[-1] ** 2 * s)
+        out.append(_poses(_orthonormal(R)[0], t[0] / c.scale + torch.as_tensor(centre, dtype=torch.float32)))
+    return np.concatenate(out) if out else np.zeros((0, 4, 4))
+
+
+def _orthonormal(R: torch.Tensor) -> torch.Tensor:
+    """Project onto SO(3): products of float32 rotations drift off it over many steps."""
+    U, _, Vh = torch.linalg.svd(R)
+    d = torch.sign(torch.linalg.det(U @ Vh))
+    return U @ torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1)) @ Vh
+
+
+def _poses(R: torch.Tensor, t: torch.Tensor) -> np.ndarray:
+    T = np.tile(np.eye(4), (len(R), 1, 1))
+    T[:, :3, :3] = R.double().numpy()
+    T[:, :3, 3] = t.double().numpy()
+    return T

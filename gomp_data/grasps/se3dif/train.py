@@ -1,0 +1,162 @@
+"""Training the grasp energy by denoising score matching on SE(3), with the distance-field loss.
+
+Each step takes a few objects, and for each a random subset of its cloud, of its successful
+grasps and of its signed-distance samples, all turned by one random rotation (the encoder's
+augmentation, see `model`). Every grasp gets its own noise level σ, log-uniform in [σ_min,
+σ_max], and noise ε ~ N(0, I₆): H̃ = (R Exp(σ εω), t + σ εt). The score −∂E/∂δ at H̃ should be
+−ε/σ, the score of that Gaussian; the loss is ‖σ s + ε‖² (the σ²-weighted DSM of SE(3)-DiF),
+plus `sdf_weight` × the L1 error of the predicted signed distance.
+
+The checkpoint holds the weights, the optimiser, both configurations, the split, the hashes of
+every object's mesh and labels, and the loss history; training resumes from it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gomp_data.errors import ConfigError
+from gomp_data.grasps.se3dif.data import ObjectData, annotated_objects, load_object
+from gomp_data.grasps.se3dif.lie import perturb, random_rotations
+from gomp_data.grasps.se3dif.model import CONFIGS, GraspDiffusionField, SamplerConfig
+from gomp_data.training import plot_losses, split
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 6000
+    objects_per_step: int = 8
+    grasps_per_object: int = 32
+    sdf_points: int = 256
+    learning_rate: float = 1e-3
+    sdf_weight: float = 1.0
+    validation_fraction: float = 0.2
+    validate_every: int = 200
+    min_successes: int = 20
+    """Objects with fewer successful grasps are left out of both splits."""
+    seed: int = 0
+
+
+def object_rng(seed: int, object_id: str) -> np.random.Generator:
+    return np.random.default_rng([seed, zlib.crc32(object_id.encode())])
+
+
+def normalised(data: ObjectData, scale: float) -> dict[str, torch.Tensor]:
+    """The object's arrays in the model's units: centred on the cloud's mean, scaled."""
+    centre = data.cloud.mean(axis=0)
+    f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+    return {"cloud": f(scale * (data.cloud - centre)), "R": f(data.grasps[:, :3, :3]), "t": f(scale * (data.grasps[:, :3, 3] - centre)),
+            "sdf_points": f(scale * (data.sdf_points - centre)), "sdf": f(scale * data.sdf)}
+
+
+def make_batch(objects: list[dict[str, torch.Tensor]], config: TrainConfig, model: SamplerConfig,
+               generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """One step's objects, each with its subsets, turned by a random rotation per object."""
+    pick = torch.randint(len(objects), (config.objects_per_step,), generator=generator)
+    Q = random_rotations(len(pick), generator)
+    parts: dict[str, list[torch.Tensor]] = {k: [] for k in ("cloud", "R", "t", "sdf_points", "sdf")}
+    for q, i in zip(Q, pick.tolist()):
+        o = objects[i]
+        sub = lambda n, k: torch.randint(len(o[k]), (n,), generator=generator)  # noqa: E731
+        g, s = sub(config.grasps_per_object, "R"), sub(config.sdf_points, "sdf")
+        parts["cloud"].append(o["cloud"][sub(model.cloud_points, "cloud")] @ q.T)
+        parts["R"].append(q @ o["R"][g])
+        parts["t"].append(o["t"][g] @ q.T)
+        parts["sdf_points"].append(o["sdf_points"][s] @ q.T)
+        parts["sdf"].append(o["sdf"][s])
+    return {k: torch.stack(v) for k, v in parts.items()}
+
+
+def losses(net: GraspDiffusionField, batch: dict[str, torch.Tensor], generator: torch.Generator,
+           create_graph: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """(DSM, SDF) losses of a batch."""
+    c = net.config
+    B, G = batch["t"].shape[:2]
+    sigma = torch.exp(torch.empty(B, G).uniform_(math.log(c.sigma_min), math.log(c.sigma_max), generator=generator))
+    eps = torch.randn(B, G, 6, generator=generator)
+    R, t = perturb(batch["R"], batch["t"], sigma[..., None] * eps)
+    shape = net.encode(batch["cloud"])
+    score = net.score(R, t, sigma, shape, create_graph=create_graph)
+    dsm = ((sigma[..., None] * score + eps) ** 2).sum(-1).mean()
+    sdf = (net.sdf(batch["sdf_points"], shape) - batch["sdf"]).abs().mean()
+    return dsm, sdf
+
+
+def validation_loss(net: GraspDiffusionField, batches: list[dict[str, torch.Tensor]], seed: int) -> float:
+    """DSM loss on fixed held-out batches with fixed noise, so successive values compare."""
+    generator = torch.Generator().manual_seed(seed)
+    total = 0.0
+    for batch in batches:
+        dsm, _ = losses(net, batch, generator, create_graph=False)
+        total += float(dsm)
+    return total / len(batches)
+
+
+def load(checkpoint: Path) -> tuple[GraspDiffusionField, dict]:
+    data = torch.load(checkpoint, weights_only=True)
+    net = GraspDiffusionField(SamplerConfig.from_dict(data["model"]))
+    net.load_state_dict(data["state_dict"])
+    return net.eval(), data
+
+
+def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: SamplerConfig = CONFIGS["compact"],
+          resume: bool = False, progress: Callable[[int, float, float | None], None] | None = None) -> dict:
+    """Train on the annotated objects of `build` (resuming from `out` when asked); writes the
+    checkpoint at every validation and the loss plot beside it. Returns the history."""
+    ids = annotated_objects(build, config.min_successes)
+    if len(ids) < 2:
+        raise ConfigError(f"{build}: {len(ids)} objects with ≥ {config.min_successes} successful grasps; need 2 or more")
+    training, validation = split(ids, config.validation_fraction, config.seed)
+    data = {i: load_object(build, i, object_rng(config.seed, i)) for i in ids}
+    objects = {i: normalised(data[i], model.scale) for i in ids}
+    torch.manual_seed(config.seed)
+    net = GraspDiffusionField(model)
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    history: dict = {"step": [], "train": [], "validation": [], "seconds": []}
+    meta = {"build": str(Path(build).resolve()), "model": model.to_dict(), "train": asdict(config), "training_objects": training,
+            "validation_objects": validation, "data": {i: data[i].hashes for i in ids}}
+    start = 0
+    if resume and Path(out).is_file():
+        state = torch.load(out, weights_only=True)
+        if state["data"] != meta["data"] or state["model"] != meta["model"]:
+            raise ConfigError(f"{out}: trained on other data or another model configuration; cannot resume from it")
+        net.load_state_dict(state["state_dict"])
+        optimiser.load_state_dict(state["optimiser"])
+        history, start = state["history"], state["step"]
+    generator = torch.Generator().manual_seed(config.seed * 1_000_003 + start)
+    val_generator = torch.Generator().manual_seed(config.seed + 1)
+    held = [make_batch([objects[i] for i in validation], config, model, val_generator) for _ in range(4)]
+    train_list = [objects[i] for i in training]
+    running, count, clock = 0.0, 0, time.perf_counter()
+    for step in range(start + 1, config.steps + 1):
+        net.train()
+        dsm, sdf = losses(net, make_batch(train_list, config, model, generator), generator)
+        optimiser.zero_grad()
+        (dsm + config.sdf_weight * sdf).backward()
+        optimiser.step()
+        running, count = running + float(dsm.detach()), count + 1
+        validated = None
+        if step % config.validate_every == 0 or step == config.steps:
+            net.eval()
+            validated = validation_loss(net, held, config.seed + 2)
+            elapsed = (history["seconds"][-1] if history["seconds"] else 0.0) + time.perf_counter() - clock
+            history["step"].append(step)
+            history["train"].append(running / count)
+            history["validation"].append(validated)
+            history["seconds"].append(elapsed)
+            running, count, clock = 0.0, 0, time.perf_counter()
+            torch.save({"state_dict": net.state_dict(), "optimiser": optimiser.state_dict(), **meta, "step": step,
+                        "history": history}, out)
+            plot_losses({"train": history["train"], "validation (held-out objects)": history["validation"]},
+                        Path(out).with_suffix(".png"), "SE(3) denoising score matching, ‖σ s + ε‖²", "step", history["step"])
+        if progress:
+            progress(step, float(dsm.detach()), validated)
+    return history

@@ -1,0 +1,175 @@
+"""The SE(3)-diffusion sampler: Lie helpers, the energy's score, training, sampling, the CLI and
+the grasps stage, on real meshes and the committed compact checkpoint."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from gomp_data.grasps.se3dif.evaluate import coverage, emd
+from gomp_data.grasps.se3dif.lie import perturb, random_rotations, so3_exp
+from gomp_data.grasps.se3dif.model import CONFIGS, GraspDiffusionField, gripper_points, parameter_count
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECKPOINT = ROOT / "models" / "se3dif-compact.pt"
+
+
+def test_so3_exp_matches_scipy_and_perturb_composes_on_the_right():
+    w = torch.tensor(np.random.default_rng(0).normal(0, 1.5, (64, 3)), dtype=torch.float64)
+    w[0] = 0.0
+    w[1] = 1e-6
+    np.testing.assert_allclose(so3_exp(w).numpy(), Rotation.from_rotvec(w.numpy()).as_matrix(), atol=1e-12)
+    R = random_rotations(64, torch.Generator().manual_seed(1), torch.float64)
+    np.testing.assert_allclose((R.transpose(1, 2) @ R).numpy(), np.tile(np.eye(3), (64, 1, 1)), atol=1e-12)
+    np.testing.assert_allclose(torch.linalg.det(R).numpy(), 1.0, atol=1e-12)
+    t = torch.zeros(64, 3, dtype=torch.float64)
+    delta = torch.cat([torch.ones(64, 3, dtype=torch.float64), w], -1)
+    Rp, tp = perturb(R, t, delta)
+    np.testing.assert_allclose(Rp.numpy(), (R @ so3_exp(w)).numpy())
+    np.testing.assert_allclose(tp.numpy(), 1.0)
+
+
+def test_score_is_minus_the_energy_gradient_along_the_perturbation():
+    net = GraspDiffusionField(CONFIGS["compact"]).double()
+    g = torch.Generator().manual_seed(0)
+    z = net.encode(torch.randn(1, 256, 3, generator=g, dtype=torch.float64))
+    R = random_rotations(4, g, torch.float64)[None]
+    t = torch.randn(1, 4, 3, generator=g, dtype=torch.float64)
+    sigma = torch.full((1, 4), 0.3, dtype=torch.float64)
+    score = net.score(R, t, sigma, z)
+    h = 1e-6
+    for k in range(6):
+        step = torch.zeros(1, 4, 6, dtype=torch.float64)
+        step[..., k] = h
+        up, down = net.energy(*perturb(R, t, step), sigma, z), net.energy(*perturb(R, t, -step), sigma, z)
+        np.testing.assert_allclose(score[..., k].detach().numpy(), (-(up - down) / (2 * h)).detach().numpy(), rtol=1e-5, atol=1e-7)
+
+
+def test_configurations_and_gripper_points():
+    assert gripper_points().shape == (30, 3)
+    assert parameter_count(GraspDiffusionField(CONFIGS["paper"])) == pytest.approx(2.9e6, rel=0.05)
+    assert CONFIGS["paper"].sampling_steps + 1 == 240
+    assert parameter_count(GraspDiffusionField(CONFIGS["compact"])) < 0.2 * parameter_count(GraspDiffusionField(CONFIGS["paper"]))
+
+
+def test_coverage_and_emd_see_a_collapsed_sampler():
+    rng = np.random.default_rng(0)
+    R = Rotation.random(200, random_state=1).as_matrix()
+    reference = np.tile(np.eye(4), (200, 1, 1))
+    reference[:, :3, :3] = R
+    reference[:, :3, 3] = rng.uniform(-0.1, 0.1, (200, 3))
+    collapsed = np.repeat(reference[:1], 200, axis=0)
+    assert coverage(reference, reference) == 1.0 and emd(reference, reference, rng) == pytest.approx(0.0, abs=1e-9)
+    assert coverage(collapsed, reference) < 0.05
+    assert emd(collapsed, reference, rng) > 0.1
+    half_turn = reference @ np.diag([-1.0, -1.0, 1.0, 1.0])  # the same grasps, fingers swapped
+    assert coverage(half_turn, reference) == 1.0
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(Path(sys.executable).with_name("gomp-data")), *args], capture_output=True, text=True)
+
+
+def test_training_lowers_the_held_out_loss_records_its_data_and_resumes(primitives_build, tmp_path):
+    from dataclasses import replace
+
+    from gomp_data.errors import ConfigError
+    from gomp_data.files import sha256_file
+    from gomp_data.grasps.se3dif.train import TrainConfig, load, train
+
+    build = primitives_build(["cracker_box", "small_cube", "soda_can", "tissue_pack"], seed=1)
+    out = tmp_path / "sampler.pt"
+    config = TrainConfig(steps=150, objects_per_step=4, grasps_per_object=16, validate_every=50, validation_fraction=0.25)
+    history = train(build, out, config)
+    assert history["step"] == [50, 100, 150]
+    assert history["validation"][-1] < history["validation"][0]
+    net, meta = load(out)
+    assert len(meta["validation_objects"]) == 1 and not set(meta["validation_objects"]) & set(meta["training_objects"])
+    for object_id, hashes in meta["data"].items():
+        assert hashes["success.npy"] == sha256_file(build / "objects" / object_id / "grasps" / "success.npy")
+    assert out.with_suffix(".png").stat().st_size > 0
+    resumed = train(build, out, replace(config, steps=200), resume=True)
+    assert resumed["step"] == [50, 100, 150, 200] and resumed["validation"][:3] == history["validation"]
+    with pytest.raises(ConfigError, match="another model configuration"):
+        train(build, out, replace(config, steps=250), CONFIGS["paper"], resume=True)
+
+
+@pytest.fixture(scope="module")
+def ycb_assets(mirror, tmp_path_factory):
+    """Assets of two YCB objects of the committed checkpoint's training split, built from the mirror."""
+    from gomp_data.datasets import open_source
+    from gomp_data.pipelines.executors import LocalExecutor
+    from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
+    from gomp_data.pipelines.stages import default_params
+
+    meta = torch.load(CHECKPOINT, weights_only=True)
+    chosen = [meta["training_objects"][0], meta["validation_objects"][0]]
+    out = tmp_path_factory.mktemp("ycb-assets")
+    build(open_source("ycb", ycb_mirror=str(mirror)), BuildConfig(out=out, stages=resolve_stages(["assets"]),
+          params=default_params(), seed=0), LocalExecutor(2), only=chosen)
+    return out, chosen
+
+
+def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_model(ycb_assets):
+    from gomp_data.grasps.annotate import load_assets
+    from gomp_data.grasps.se3dif.data import surface_cloud
+    from gomp_data.grasps.se3dif.evaluate import check
+    from gomp_data.grasps.se3dif.sample import sample_grasps
+    from gomp_data.grasps.se3dif.train import load
+
+    out, chosen = ycb_assets
+    trained, meta = load(CHECKPOINT)
+    torch.manual_seed(0)
+    untrained = GraspDiffusionField(trained.config).eval()
+    assert meta["history"]["validation"][-1] < meta["history"]["validation"][0]
+    for object_id in chosen:  # one training object, one it never saw
+        assets = out / "objects" / object_id / "assets"
+        _, mesh, _ = load_assets(assets)
+        cloud = surface_cloud(mesh, np.random.default_rng(0))
+        rates = {}
+        for name, net in (("trained", trained), ("untrained", untrained)):
+            grasps = sample_grasps(net, cloud, 48, seed=0)
+            rates[name] = float(check(assets, grasps).success.mean())
+        assert rates["trained"] >= 0.5 and rates["untrained"] <= 0.1, (object_id, rates)
+
+
+def test_cli_samples_a_mesh_and_the_grasps_stage_keeps_the_successful_samples(ycb_mesh, tmp_path):
+    mesh = ycb_mesh("011_banana")
+    sampled = cli("sampler", "sample", "--checkpoint", str(CHECKPOINT), "--mesh", str(mesh), "-n", "20", "--out", str(tmp_path / "g.npy"))
+    assert sampled.returncode == 0, sampled.stderr
+    grasps = np.load(tmp_path / "g.npy")
+    assert grasps.shape == (20, 4, 4)
+    np.testing.assert_allclose(grasps[:, :3, :3].transpose(0, 2, 1) @ grasps[:, :3, :3], np.tile(np.eye(3), (20, 1, 1)), atol=1e-5)
+    assert cli("sampler", "sample", "--checkpoint", str(tmp_path / "g.npy"), "--mesh", str(mesh)).returncode == 2
+
+    out = tmp_path / "build"
+    built = cli("build", "--objects", "primitives", "--only", "cracker_box", "--stages", "grasps", "--out", str(out),
+                "--grasp-checkpoint", str(CHECKPOINT), "--grasp-candidates", "40", "--workers", "1")
+    assert built.returncode == 0, built.stdout + built.stderr
+    folder = out / "objects" / "cracker_box" / "grasps"
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["sampler"] == "se3dif" and summary["samples"] == 40
+    success = np.load(folder / "success.npy")
+    assert len(success) == summary["successes"] and success.all() and not np.load(folder / "collision.npy").any()
+    assert summary["success_rate"] == summary["successes"] / 40
+    record = json.loads((out / "objects" / "cracker_box" / "stage-grasps.json").read_text())
+    assert record["params"]["se3dif"]["checkpoint_sha256"]
+
+
+def test_cli_eval_writes_the_figures(tmp_path):
+    report = tmp_path / "eval.json"
+    run = cli("sampler", "eval", "--checkpoint", str(CHECKPOINT), "--objects", "primitives", "--only", "soda_can",
+              "--out", str(tmp_path / "build"), "-n", "24", "--json", str(report), "--workers", "1")
+    assert run.returncode == 0, run.stdout + run.stderr
+    figures = json.loads(report.read_text())
+    for key in ("success_rate", "collision_free_rate", "coverage", "emd", "grasps_per_second", "analytic_success_rate",
+                "random_success_rate"):
+        assert np.isfinite(figures[key]), key
+    assert [o["object_id"] for o in figures["objects"]] == ["soda_can"] and figures["objects"][0]["samples"] == 24
