@@ -27,7 +27,7 @@ def train_step_seconds(net: GraspDiffusionField, repeats: int) -> float:
     c, t = net.config, TrainConfig()
     g = torch.Generator().manual_seed(0)
     B, G = t.objects_per_step, t.grasps_per_object
-    batch = {"cloud": torch.randn(B, c.cloud_points, 3, generator=g), "R": random_rotations(B * G, g).reshape(B, G, 3, 3),
+    batch = {"cloud": torch.randn(B, c.cloud_points, 6, generator=g), "R": random_rotations(B * G, g).reshape(B, G, 3, 3),
              "t": torch.randn(B, G, 3, generator=g), "sdf_points": torch.randn(B, t.sdf_points, 3, generator=g),
              "sdf": torch.randn(B, t.sdf_points, generator=g)}
     optimiser = torch.optim.Adam(net.parameters())
@@ -43,7 +43,7 @@ def train_step_seconds(net: GraspDiffusionField, repeats: int) -> float:
 
 
 def grasps_per_second(net: GraspDiffusionField, n: int, repeats: int) -> float:
-    cloud = np.random.default_rng(0).normal(0.0, 0.05, (4096, 3))
+    cloud = np.random.default_rng(0).normal(0.0, 0.05, (4096, 6))
     times = []
     for seed in range(repeats):
         start = time.perf_counter()

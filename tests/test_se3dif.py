@@ -39,7 +39,7 @@ def test_so3_exp_matches_scipy_and_perturb_composes_on_the_right():
 def test_score_is_minus_the_energy_gradient_along_the_perturbation():
     net = GraspDiffusionField(CONFIGS["compact"]).double()
     g = torch.Generator().manual_seed(0)
-    z = net.encode(torch.randn(1, 256, 3, generator=g, dtype=torch.float64))
+    z = net.encode(torch.randn(1, 256, 6, generator=g, dtype=torch.float64))
     R = random_rotations(4, g, torch.float64)[None]
     t = torch.randn(1, 4, 3, generator=g, dtype=torch.float64)
     sigma = torch.full((1, 4), 0.3, dtype=torch.float64)

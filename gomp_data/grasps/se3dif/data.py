@@ -23,7 +23,7 @@ SDF_NEAR, SDF_FAR = 1500, 500
 class ObjectData:
     object_id: str
     cloud: np.ndarray
-    """(CLOUD_POINTS, 3) area-uniform surface points, object frame (m)."""
+    """(CLOUD_POINTS, 6) area-uniform surface points (m) and their outward normals, object frame."""
     grasps: np.ndarray
     """(N, 4, 4) the annotator's successful grasps, object frame."""
     sdf_points: np.ndarray
@@ -33,7 +33,9 @@ class ObjectData:
 
 
 def surface_cloud(mesh: trimesh.Trimesh, rng: np.random.Generator, points: int = CLOUD_POINTS) -> np.ndarray:
-    return trimesh.sample.sample_surface(mesh, points, seed=int(rng.integers(2**31)))[0]
+    """(points, 6): area-uniform surface points and their face normals (the sampler's input)."""
+    xyz, faces = trimesh.sample.sample_surface(mesh, points, seed=int(rng.integers(2**31)))
+    return np.concatenate([xyz, mesh.face_normals[faces]], axis=1)
 
 
 def signed_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
@@ -58,7 +60,7 @@ def load_object(build: Path, object_id: str, rng: np.random.Generator) -> Object
     labels = load_grasps(folder / "grasps")
     good = labels["success"] & ~labels["collision"]
     cloud = surface_cloud(mesh, rng)
-    near = cloud[rng.integers(len(cloud), size=SDF_NEAR)] + rng.normal(0.0, 0.01, (SDF_NEAR, 3))
+    near = cloud[rng.integers(len(cloud), size=SDF_NEAR), :3] + rng.normal(0.0, 0.01, (SDF_NEAR, 3))
     low, high = mesh.bounds[0] - 0.03, mesh.bounds[1] + 0.03
     points = np.concatenate([near, rng.uniform(low, high, (SDF_FAR, 3))])
     meta = json.loads((folder / "assets" / "meta.json").read_text())

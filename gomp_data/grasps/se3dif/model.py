@@ -6,8 +6,10 @@ the energy network reads the features at 30 fixed gripper points moved by the gr
 together with an embedding of the noise level σ. Everything works in normalised coordinates:
 centred on the cloud's mean and scaled by `scale`, as the paper's code does.
 
-Where we depart from the paper's decoder, and why: besides z, the decoder reads x's offsets to
-its `neighbours` nearest cloud points (sorted by distance) and Fourier features of x. With z
+Where we depart from the paper's decoder, and why: the cloud carries normals, and besides z
+the decoder reads x's offsets to its `neighbours` nearest cloud points (sorted by distance),
+their components along those points' normals (a signed distance: a finger inside the object
+shows at once), and Fourier features of x. With z
 alone the network must learn where the surface is from a global code before it can learn
 where a finger may go; on a 2-core CPU that did not get below a 6 mm noise level in 1,000 steps
 (the score at σ = 0.05 pointed only 0.27 of the way towards the clean grasp, in cosine).
@@ -67,21 +69,30 @@ class SamplerConfig:
     sigma_min: float = 0.02
     sigma_max: float = 1.0
     """Noise levels in normalised units (translation) and radians (rotation)."""
-    sampling_steps: int = 40
+    sampling_steps: int = 10
     """Annealed Langevin steps from sigma_max to sigma_min; one more gradient for the final denoise."""
+    oversample: int = 4
+    """Grasps sampled per grasp returned, the lowest-energy ones kept. For the same cost, 10 steps
+    × 4 doubled the trial success of 40 steps × 1 (5,000-step checkpoint, BENCHMARKS.md)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def architecture(self) -> dict:
+        """The fields training depends on (not how samples are drawn): what a resumed run must match."""
+        return {k: v for k, v in self.to_dict().items() if k not in SAMPLING_FIELDS}
 
     @classmethod
     def from_dict(cls, d: dict) -> "SamplerConfig":
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
+SAMPLING_FIELDS = ("sampling_steps", "oversample")
+
 CONFIGS = {
     "compact": SamplerConfig(),
     "paper": replace(SamplerConfig(), name="paper", encoder=(128, 256, 512), latent=512, decoder=(512, 512, 512), feature=32,
-                     energy=(1024, 512, 256), time_features=32, sampling_steps=239),
+                     energy=(1024, 512, 256), time_features=32, sampling_steps=239, oversample=1),
 }
 """compact trains and samples on a 2-core CPU; paper is about SE(3)-DiF's size (2.9M parameters,
 240 gradient evaluations per grasp), for a GPU."""
@@ -109,10 +120,10 @@ class GraspDiffusionField(nn.Module):
         super().__init__()
         self.config = config
         c = config
-        self.encoder = nn.Sequential(mlp((3, *c.encoder)), nn.SiLU())
+        self.encoder = nn.Sequential(mlp((6, *c.encoder)), nn.SiLU())
         self.to_latent = nn.Linear(c.encoder[-1], c.latent)
         # The decoder's first layer on [x, z] is split so z's part is computed once per object.
-        self.point_in = nn.Linear(3 + 6 * c.frequencies + 3 * c.neighbours, c.decoder[0])
+        self.point_in = nn.Linear(3 + 6 * c.frequencies + 4 * c.neighbours, c.decoder[0])
         self.latent_in = nn.Linear(c.latent, c.decoder[0], bias=False)
         self.decoder = nn.Sequential(nn.SiLU(), mlp((*c.decoder, c.feature)))
         self.sdf_head = nn.Linear(c.feature, 1)
@@ -122,7 +133,7 @@ class GraspDiffusionField(nn.Module):
         self.register_buffer("point_frequencies", math.pi * 2.0 ** torch.arange(c.frequencies, dtype=torch.float32))
 
     def encode(self, cloud: torch.Tensor) -> Shape:
-        """(B, P, 3) normalised clouds → their shapes."""
+        """(B, P, 6) normalised oriented clouds (points, unit normals) → their shapes."""
         return Shape(self.to_latent(self.encoder(cloud).amax(dim=1)), cloud)
 
     def features(self, x: torch.Tensor, shape: Shape) -> torch.Tensor:
@@ -130,11 +141,13 @@ class GraspDiffusionField(nn.Module):
         B, M, _ = x.shape
         P, k = shape.cloud.shape[1], self.config.neighbours
         with torch.no_grad():
-            nearest = torch.cdist(x, shape.cloud).topk(k, dim=-1, largest=False).indices
+            nearest = torch.cdist(x, shape.cloud[..., :3]).topk(k, dim=-1, largest=False).indices
         rows = (nearest + P * torch.arange(B, device=x.device)[:, None, None]).reshape(-1)
-        offsets = x[:, :, None] - shape.cloud.reshape(-1, 3)[rows].reshape(B, M, k, 3)
+        neighbours = shape.cloud.reshape(-1, 6)[rows].reshape(B, M, k, 6)
+        offsets = x[:, :, None] - neighbours[..., :3]
+        signed = (offsets * neighbours[..., 3:]).sum(-1)  # along each neighbour's normal: < 0 inside
         phase = (x[..., None] * self.point_frequencies).flatten(-2)
-        encoded = torch.cat([x, torch.sin(phase), torch.cos(phase), offsets.flatten(-2)], -1)
+        encoded = torch.cat([x, torch.sin(phase), torch.cos(phase), offsets.flatten(-2), signed], -1)
         return self.decoder(self.point_in(encoded) + self.latent_in(shape.latent)[:, None])
 
     def sdf(self, x: torch.Tensor, shape: Shape) -> torch.Tensor:

@@ -5,7 +5,7 @@ centre (normalised units). Over `sampling_steps` noise levels σ_k, geometric fr
 σ_min, each step moves every grasp by δ = α_k s + √α_k ξ in its tangent space, with
 α_k = σ_k² − σ_{k+1}² (the reverse step of the variance-exploding diffusion the energy was
 trained on) and s the score −∂E/∂δ; a last noise-free step δ = σ_min² s removes the remaining
-noise (Tweedie). Gradient evaluations per grasp: `sampling_steps` + 1.
+noise (Tweedie). Gradient evaluations per grasp: `sampling_steps` + 1, times `oversample`.
 """
 
 from __future__ import annotations
@@ -24,13 +24,19 @@ def noise_levels(net: GraspDiffusionField) -> torch.Tensor:
 
 @torch.no_grad()
 def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int = 0, batch: int = 512) -> np.ndarray:
-    """(n, 4, 4) grasps (object frame, float64) for an object given by its surface cloud (m)."""
+    """(n, 4, 4) grasps (object frame, float64) for an object given by its oriented surface
+    cloud (N, 6): points (m) and outward normals, as `data.surface_cloud` gives. With the
+    configuration's `oversample` k > 1, k·n grasps are drawn and the n of lowest energy at σ_min
+    returned: the energy ranks its own samples, for k times the cost."""
+    k = net.config.oversample
+    drawn = _langevin(net, cloud, k * n, seed, batch)
+    return _lowest_energy(net, cloud, drawn, n, seed) if k > 1 else drawn
+
+
+def _langevin(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int, batch: int) -> np.ndarray:
     c = net.config
     generator = torch.Generator().manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    points = cloud[rng.choice(len(cloud), size=c.cloud_points, replace=len(cloud) < c.cloud_points)]
-    centre = cloud.mean(axis=0)
-    shape = net.encode(torch.as_tensor(c.scale * (points - centre), dtype=torch.float32)[None])
+    shape, centre = _shape(net, cloud, seed)
     sigmas = noise_levels(net)
     out = []
     for start in range(0, n, batch):
@@ -45,6 +51,25 @@ def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int
         R, t = perturb(R, t, sigmas[-1] ** 2 * s)
         out.append(_poses(_orthonormal(R)[0], t[0] / c.scale + torch.as_tensor(centre, dtype=torch.float32)))
     return np.concatenate(out) if out else np.zeros((0, 4, 4))
+
+
+def _shape(net: GraspDiffusionField, cloud: np.ndarray, seed: int):
+    """The encoded object and the centre its grasps are normalised about."""
+    c = net.config
+    rng = np.random.default_rng(seed)
+    points = cloud[rng.choice(len(cloud), size=c.cloud_points, replace=len(cloud) < c.cloud_points)]
+    centre = cloud[:, :3].mean(axis=0)
+    normalised = np.concatenate([c.scale * (points[:, :3] - centre), points[:, 3:]], axis=1)
+    return net.encode(torch.as_tensor(normalised, dtype=torch.float32)[None]), centre
+
+
+def _lowest_energy(net: GraspDiffusionField, cloud: np.ndarray, grasps: np.ndarray, n: int, seed: int) -> np.ndarray:
+    c = net.config
+    shape, centre = _shape(net, cloud, seed)
+    R = torch.as_tensor(grasps[:, :3, :3], dtype=torch.float32)[None]
+    t = torch.as_tensor(c.scale * (grasps[:, :3, 3] - centre), dtype=torch.float32)[None]
+    energy = net.energy(R, t, torch.full((1, len(grasps)), c.sigma_min), shape)[0]
+    return grasps[np.sort(torch.argsort(energy)[:n].numpy())]
 
 
 def _orthonormal(R: torch.Tensor) -> torch.Tensor:

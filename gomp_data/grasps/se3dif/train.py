@@ -1,6 +1,6 @@
 """Training the grasp energy by denoising score matching on SE(3), with the distance-field loss.
 
-Each step takes a few objects, and for each a random subset of its cloud, of its successful
+Each step takes a few objects, and for each a random subset of its oriented cloud, of its successful
 grasps and of its signed-distance samples, all turned by one random rotation (the encoder's
 augmentation, see `model`). Every grasp gets its own noise level σ, log-uniform in [σ_min,
 σ_max], and noise ε ~ N(0, I₆): H̃ = (R Exp(σ εω), t + σ εt). The score −∂E/∂δ at H̃ should be
@@ -51,9 +51,10 @@ def object_rng(seed: int, object_id: str) -> np.random.Generator:
 
 def normalised(data: ObjectData, scale: float) -> dict[str, torch.Tensor]:
     """The object's arrays in the model's units: centred on the cloud's mean, scaled."""
-    centre = data.cloud.mean(axis=0)
+    centre = data.cloud[:, :3].mean(axis=0)
     f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
-    return {"cloud": f(scale * (data.cloud - centre)), "R": f(data.grasps[:, :3, :3]), "t": f(scale * (data.grasps[:, :3, 3] - centre)),
+    cloud = np.concatenate([scale * (data.cloud[:, :3] - centre), data.cloud[:, 3:]], axis=1)
+    return {"cloud": f(cloud), "R": f(data.grasps[:, :3, :3]), "t": f(scale * (data.grasps[:, :3, 3] - centre)),
             "sdf_points": f(scale * (data.sdf_points - centre)), "sdf": f(scale * data.sdf)}
 
 
@@ -67,7 +68,7 @@ def make_batch(objects: list[dict[str, torch.Tensor]], config: TrainConfig, mode
         o = objects[i]
         sub = lambda n, k: torch.randint(len(o[k]), (n,), generator=generator)  # noqa: E731
         g, s = sub(config.grasps_per_object, "R"), sub(config.sdf_points, "sdf")
-        parts["cloud"].append(o["cloud"][sub(model.cloud_points, "cloud")] @ q.T)
+        parts["cloud"].append((o["cloud"][sub(model.cloud_points, "cloud")].reshape(-1, 2, 3) @ q.T).reshape(-1, 6))
         parts["R"].append(q @ o["R"][g])
         parts["t"].append(o["t"][g] @ q.T)
         parts["sdf_points"].append(o["sdf_points"][s] @ q.T)
@@ -126,7 +127,8 @@ def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: Sa
     start = 0
     if resume and Path(out).is_file():
         state = torch.load(out, weights_only=True)
-        if state["data"] != meta["data"] or state["model"] != meta["model"]:
+        trained = SamplerConfig.from_dict(state["model"]).architecture()
+        if state["data"] != meta["data"] or trained != model.architecture():
             raise ConfigError(f"{out}: trained on other data or another model configuration; cannot resume from it")
         net.load_state_dict(state["state_dict"])
         optimiser.load_state_dict(state["optimiser"])
