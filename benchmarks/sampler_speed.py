@@ -62,7 +62,7 @@ def main() -> None:
         net = GraspDiffusionField(config)
         report["configs"][name] = {
             "parameters": parameter_count(net),
-            "gradient_evaluations_per_grasp": config.sampling_steps + 1,
+            "gradient_evaluations_per_grasp": (config.sampling_steps + 1) * config.oversample,
             "train_step_seconds": train_step_seconds(net, args.repeats),
             "grasps_per_second": grasps_per_second(net, 200 if name == "compact" else 50, args.repeats),
         }

@@ -152,11 +152,12 @@ def evaluate(
     report = {"checkpoint": str(checkpoint), "split": "only" if only else split, "samples_per_object": n,
               **summarise(rows), "objects": rows}
     table = Table(title=f"{checkpoint.name} on {len(rows)} objects ({report['split']})")
-    for column in ("object", "success", "collision-free", "coverage", "EMD", "analytic", "random"):
+    for column in ("object", "success", "collision-free", "coverage", "EMD", "analytic", "analytic (FCL-clear)", "random"):
         table.add_column(column)
     for r in rows + [{"object_id": "mean", **report}]:
         table.add_row(r["object_id"], f"{r['success_rate']:.2f}", f"{r['collision_free_rate']:.2f}", f"{r['coverage']:.2f}",
-                      f"{r['emd']:.3f}", f"{r['analytic_success_rate']:.2f}", f"{r['random_success_rate']:.2f}")
+                      f"{r['emd']:.3f}", f"{r['analytic_success_rate']:.2f}", f"{r['analytic_collision_free_success_rate']:.2f}",
+                      f"{r['random_success_rate']:.2f}")
     console.print(table)
     console.print(f"{report['grasps_per_second']:.0f} grasps/s sampled")
     if json_out is not None:

@@ -103,14 +103,16 @@ def test_training_lowers_the_held_out_loss_records_its_data_and_resumes(primitiv
 
 @pytest.fixture(scope="module")
 def ycb_assets(mirror, tmp_path_factory):
-    """Assets of two YCB objects of the committed checkpoint's training split, built from the mirror."""
+    """Assets of a YCB object of the committed checkpoint's training split and of one it never
+    saw, built from the mirror."""
     from gomp_data.datasets import open_source
     from gomp_data.pipelines.executors import LocalExecutor
     from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
     from gomp_data.pipelines.stages import default_params
 
     meta = torch.load(CHECKPOINT, weights_only=True)
-    chosen = [meta["training_objects"][0], meta["validation_objects"][0]]
+    chosen = ["018_plum", "008_pudding_box"]
+    assert chosen[0] in meta["training_objects"] and chosen[1] in meta["validation_objects"]
     out = tmp_path_factory.mktemp("ycb-assets")
     build(open_source("ycb", ycb_mirror=str(mirror)), BuildConfig(out=out, stages=resolve_stages(["assets"]),
           params=default_params(), seed=0), LocalExecutor(2), only=chosen)

@@ -2,7 +2,8 @@
 
 Per object: sampled grasps are checked with the annotator's FCL collision test against the
 hulls and its MuJoCo trial; the success rate counts a colliding grasp as a failure. Beside it,
-the same figure for the annotator's analytic candidates (from the build's labels) and for
+the same figure for the annotator's analytic candidates (from the build's labels: every
+antipodal candidate it drew, and apart those that passed its collision check) and for
 uniformly random poses near the object (uniform rotation, grasp centre uniform in the object's
 box grown by 2 cm). Diversity against the annotator's successful grasps: coverage is the
 fraction of them within 2 cm (grasp centres) and 30° of some successful sample; the EMD
@@ -120,6 +121,7 @@ def evaluate_object(net: GraspDiffusionField, build: Path, object_id: str, n: in
         "sampling_seconds": seconds,
         "grasps_per_second": n / seconds,
         "analytic_success_rate": float(labels["success"].mean()),
+        "analytic_collision_free_success_rate": float(labels["success"][~labels["collision"]].mean()),
         "analytic_candidates": int(len(labels["success"])),
         "random_success_rate": float(uniform.success.mean()),
         "random_collision_free_rate": float((~uniform.collision).mean()),
@@ -128,8 +130,8 @@ def evaluate_object(net: GraspDiffusionField, build: Path, object_id: str, n: in
 
 def summarise(rows: list[dict]) -> dict:
     """Means over objects (each object weighs the same), and the overall sampling rate."""
-    keys = ("success_rate", "collision_free_rate", "coverage", "emd", "analytic_success_rate", "random_success_rate",
-            "random_collision_free_rate")
+    keys = ("success_rate", "collision_free_rate", "coverage", "emd", "analytic_success_rate",
+            "analytic_collision_free_success_rate", "random_success_rate", "random_collision_free_rate")
     summary = {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
     summary["grasps_per_second"] = sum(r["samples"] for r in rows) / sum(r["sampling_seconds"] for r in rows)
     return summary
