@@ -11,10 +11,10 @@ so their record counts can differ by up to one row group per slot: under DDP, wr
 
 Ask the stream for batches (`batch_size=B`, DataLoader `batch_size=None`): a DataLoader worker
 hands the main process one shared-memory segment per item it yields, and a batch amortises it
-over B records. On 2 cores, full records stream fastest with no workers (3,000 records/s in
-batches of 16, against 2,300 with 2 workers: creating and mapping each batch's segment costs
-more than the second decoder gains); with more cores, or fewer columns, workers pay
-(benchmarks/shards_read.py, BENCHMARKS.md).
+over B records. On 2 cores, full records stream fastest with no workers (2,900 records/s in
+batches of 16 and 3,700 in row-group batches, against 2,600 and 2,500 with 2 workers: creating
+and mapping each batch's segment costs more than the second decoder gains); with more cores, or
+fewer columns, workers pay (benchmarks/shards_read.py, BENCHMARKS.md).
 """
 
 from __future__ import annotations
