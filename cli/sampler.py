@@ -4,7 +4,6 @@ Exit codes: 0 done, 2 a usage or configuration error."""
 from __future__ import annotations
 
 import json
-import pickle
 from pathlib import Path
 from typing import Optional
 
@@ -29,12 +28,13 @@ def _progress() -> Progress:
 
 
 def _load(checkpoint: Path):
+    from gomp_data.errors import GompDataError
     from gomp_data.grasps.se3dif.train import load
 
     try:
         return load(checkpoint)
-    except (OSError, RuntimeError, KeyError, TypeError, pickle.UnpicklingError) as e:
-        raise _usage(f"--checkpoint {checkpoint}: not a sampler checkpoint ({e})")
+    except GompDataError as e:
+        raise _usage(f"--checkpoint {e}")
 
 
 @sampler_app.command("train")

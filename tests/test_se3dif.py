@@ -122,7 +122,9 @@ def ycb_assets(mirror, tmp_path_factory):
 def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_model(ycb_assets):
     from gomp_data.grasps.annotate import load_assets
     from gomp_data.grasps.se3dif.data import surface_cloud
-    from gomp_data.grasps.se3dif.evaluate import check
+    from gomp_data.grasps.annotate import check_grasps
+    from gomp_data.grasps.trial import TrialParams
+    from gomp_data.gripper import GripperCollider
     from gomp_data.grasps.se3dif.sample import sample_grasps
     from gomp_data.grasps.se3dif.train import load
 
@@ -133,12 +135,13 @@ def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_mod
     assert meta["history"]["validation"][-1] < meta["history"]["validation"][0]
     for object_id in chosen:  # one training object, one it never saw
         assets = out / "objects" / object_id / "assets"
-        _, mesh, _ = load_assets(assets)
+        _, mesh, hulls = load_assets(assets)
+        collider = GripperCollider(hulls)
         cloud = surface_cloud(mesh, np.random.default_rng(0))
         rates = {}
         for name, net in (("trained", trained), ("untrained", untrained)):
             grasps = sample_grasps(net, cloud, 48, seed=0)
-            rates[name] = float(check(assets, grasps).success.mean())
+            rates[name] = float(check_grasps(assets / "object.xml", collider, grasps, TrialParams())["success"].mean())
         assert rates["trained"] >= 0.5 and rates["untrained"] <= 0.1, (object_id, rates)
 
 

@@ -60,6 +60,13 @@ def trial_labels(object_xml: Path, T_obj_grasp: np.ndarray, collision: np.ndarra
     return arrays
 
 
+def check_grasps(object_xml: Path, collider: GripperCollider, T_obj_grasp: np.ndarray, params: TrialParams) -> dict[str, np.ndarray]:
+    """Grasps proposed elsewhere, labelled as the annotator labels its own: `collision` (FCL
+    against the hulls) and the trial outcomes of the clear ones."""
+    collision = collider.in_collision(T_obj_grasp)
+    return {"collision": collision, **trial_labels(object_xml, T_obj_grasp, collision, params)}
+
+
 def load_assets(assets: Path) -> tuple[dict, trimesh.Trimesh, list[trimesh.Trimesh]]:
     meta = json.loads((assets / "meta.json").read_text())
     mesh = trimesh.load(assets / "mesh.obj", force="mesh", process=False)

@@ -38,6 +38,11 @@ def surface_cloud(mesh: trimesh.Trimesh, rng: np.random.Generator, points: int =
     return np.concatenate([xyz, mesh.face_normals[faces]], axis=1)
 
 
+def normalised_cloud(cloud: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
+    """An oriented cloud in the model's units: points centred and scaled, normals as they are."""
+    return np.concatenate([scale * (cloud[:, :3] - centre), cloud[:, 3:]], axis=1)
+
+
 def signed_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     """Positive outside: the closest-point distance, signed by containment (trimesh's own
     `signed_distance` is positive inside and 2× slower)."""

@@ -15,7 +15,6 @@ same grasp (the two fingers are alike).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ import torch
 import trimesh
 from scipy.optimize import linear_sum_assignment
 
-from gomp_data.grasps.annotate import load_assets, load_grasps, trial_labels
+from gomp_data.grasps.annotate import check_grasps, load_assets, load_grasps
 from gomp_data.grasps.se3dif.data import surface_cloud
 from gomp_data.grasps.se3dif.lie import random_rotations
 from gomp_data.grasps.se3dif.model import GraspDiffusionField
@@ -35,20 +34,6 @@ COVERAGE_DISTANCE, COVERAGE_ANGLE = 0.02, np.radians(30.0)
 EMD_SIZE = 500
 """Largest subset size the EMD matches (the assignment is cubic in it)."""
 HALF_TURN = np.diag([-1.0, -1.0, 1.0])
-
-
-@dataclass(frozen=True)
-class Checked:
-    collision: np.ndarray
-    success: np.ndarray
-
-
-def check(assets: Path, T_obj_grasp: np.ndarray, trial: TrialParams = TrialParams()) -> Checked:
-    """The annotator's collision check and, for the clear grasps, its MuJoCo trial."""
-    _, _, hulls = load_assets(Path(assets))
-    collision = GripperCollider(hulls).in_collision(T_obj_grasp)
-    labels = trial_labels(Path(assets) / "object.xml", T_obj_grasp, collision, trial)
-    return Checked(collision, labels["success"])
 
 
 def random_poses(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -100,22 +85,23 @@ def evaluate_object(net: GraspDiffusionField, build: Path, object_id: str, n: in
                     trial: TrialParams = TrialParams()) -> dict:
     """One object's figures: the sampler's, the analytic candidates' and random poses'."""
     folder = Path(build) / "objects" / object_id
-    _, mesh, _ = load_assets(folder / "assets")
+    _, mesh, hulls = load_assets(folder / "assets")
+    collider, xml = GripperCollider(hulls), folder / "assets" / "object.xml"
     rng = np.random.default_rng(seed)
     cloud = surface_cloud(mesh, rng)
     start = time.perf_counter()
     grasps = sample_grasps(net, cloud, n, seed)
     seconds = time.perf_counter() - start
-    checked = check(folder / "assets", grasps, trial)
+    checked = check_grasps(xml, collider, grasps, trial)
     labels = load_grasps(folder / "grasps")
     annotated = labels["T_obj_grasp"][labels["success"] & ~labels["collision"]]
-    good = grasps[checked.success]
-    uniform = check(folder / "assets", random_poses(mesh, n, rng), trial)
+    good = grasps[checked["success"]]
+    uniform = check_grasps(xml, collider, random_poses(mesh, n, rng), trial)
     return {
         "object_id": object_id,
         "samples": n,
-        "success_rate": float(checked.success.mean()),
-        "collision_free_rate": float((~checked.collision).mean()),
+        "success_rate": float(checked["success"].mean()),
+        "collision_free_rate": float((~checked["collision"]).mean()),
         "coverage": coverage(good, annotated),
         "emd": emd(good, annotated, rng),
         "sampling_seconds": seconds,
@@ -123,8 +109,8 @@ def evaluate_object(net: GraspDiffusionField, build: Path, object_id: str, n: in
         "analytic_success_rate": float(labels["success"].mean()),
         "analytic_collision_free_success_rate": float(labels["success"][~labels["collision"]].mean()),
         "analytic_candidates": int(len(labels["success"])),
-        "random_success_rate": float(uniform.success.mean()),
-        "random_collision_free_rate": float((~uniform.collision).mean()),
+        "random_success_rate": float(uniform["success"].mean()),
+        "random_collision_free_rate": float((~uniform["collision"]).mean()),
     }
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from gomp_data.grasps.se3dif.data import normalised_cloud
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations
 from gomp_data.grasps.se3dif.model import GraspDiffusionField
 
@@ -59,8 +60,7 @@ def _shape(net: GraspDiffusionField, cloud: np.ndarray, seed: int):
     rng = np.random.default_rng(seed)
     points = cloud[rng.choice(len(cloud), size=c.cloud_points, replace=len(cloud) < c.cloud_points)]
     centre = cloud[:, :3].mean(axis=0)
-    normalised = np.concatenate([c.scale * (points[:, :3] - centre), points[:, 3:]], axis=1)
-    return net.encode(torch.as_tensor(normalised, dtype=torch.float32)[None]), centre
+    return net.encode(torch.as_tensor(normalised_cloud(points, centre, c.scale), dtype=torch.float32)[None]), centre
 
 
 def _lowest_energy(net: GraspDiffusionField, cloud: np.ndarray, grasps: np.ndarray, n: int, seed: int) -> np.ndarray:

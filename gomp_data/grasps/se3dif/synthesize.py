@@ -8,16 +8,14 @@ The arrays are the annotator's (`grasps.annotate.ARRAYS`), holding the successfu
 
 from __future__ import annotations
 
-import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from gomp_data.errors import ConfigError
 from gomp_data.files import atomic_write_bytes, atomic_write_json, npy_bytes, sha256_file
-from gomp_data.grasps.annotate import ARRAYS, load_assets, trial_labels
+from gomp_data.grasps.annotate import ARRAYS, check_grasps, load_assets
 from gomp_data.grasps.se3dif.data import surface_cloud
 from gomp_data.grasps.se3dif.sample import sample_grasps
 from gomp_data.grasps.se3dif.train import load
@@ -41,10 +39,7 @@ class SynthesisParams:
 
 def checkpoint_params(checkpoint: Path) -> dict:
     """The stage parameters naming a checkpoint, with its hash; a clear error when it is not one."""
-    try:
-        load(checkpoint)
-    except (OSError, RuntimeError, KeyError, TypeError, pickle.UnpicklingError) as e:
-        raise ConfigError(f"--grasp-checkpoint {checkpoint}: not a sampler checkpoint ({e})") from e
+    load(checkpoint)
     return {"checkpoint": str(Path(checkpoint).resolve()), "checkpoint_sha256": sha256_file(checkpoint)}
 
 
@@ -54,10 +49,9 @@ def synthesize(assets: Path, out_dir: Path, params: SynthesisParams, seed: int =
     net, _ = load(Path(params.checkpoint))
     rng = np.random.default_rng(seed)
     T = sample_grasps(net, surface_cloud(mesh, rng), params.samples, seed)
-    collision = GripperCollider(hulls).in_collision(T)
-    labels = trial_labels(Path(assets) / "object.xml", T, collision, params.trial)
+    labels = check_grasps(Path(assets) / "object.xml", GripperCollider(hulls), T, params.trial)
     keep = labels["success"]
-    arrays = {"T_obj_grasp": T, "collision": collision, **labels}
+    arrays = {"T_obj_grasp": T, **labels}
     arrays["width"] = labels["final_opening"]
     arrays["contacts"] = np.full((len(T), 2, 3), np.nan)
     for name in ARRAYS:
@@ -67,7 +61,7 @@ def synthesize(assets: Path, out_dir: Path, params: SynthesisParams, seed: int =
         "sampler": "se3dif",
         "checkpoint_sha256": params.checkpoint_sha256,
         "samples": int(len(T)),
-        "collision_free": int((~collision).sum()),
+        "collision_free": int((~labels["collision"]).sum()),
         "successes": int(keep.sum()),
         "success_rate": float(keep.mean()) if len(T) else 0.0,
         "simulated_seconds_per_trial": params.trial.duration,

@@ -14,6 +14,7 @@ every object's mesh and labels, and the loss history; training resumes from it.
 from __future__ import annotations
 
 import math
+import pickle
 import time
 import zlib
 from collections.abc import Callable
@@ -24,7 +25,7 @@ import numpy as np
 import torch
 
 from gomp_data.errors import ConfigError
-from gomp_data.grasps.se3dif.data import ObjectData, annotated_objects, load_object
+from gomp_data.grasps.se3dif.data import ObjectData, annotated_objects, load_object, normalised_cloud
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations
 from gomp_data.grasps.se3dif.model import CONFIGS, GraspDiffusionField, SamplerConfig
 from gomp_data.training import plot_losses, split
@@ -53,8 +54,7 @@ def normalised(data: ObjectData, scale: float) -> dict[str, torch.Tensor]:
     """The object's arrays in the model's units: centred on the cloud's mean, scaled."""
     centre = data.cloud[:, :3].mean(axis=0)
     f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
-    cloud = np.concatenate([scale * (data.cloud[:, :3] - centre), data.cloud[:, 3:]], axis=1)
-    return {"cloud": f(cloud), "R": f(data.grasps[:, :3, :3]), "t": f(scale * (data.grasps[:, :3, 3] - centre)),
+    return {"cloud": f(normalised_cloud(data.cloud, centre, scale)), "R": f(data.grasps[:, :3, :3]), "t": f(scale * (data.grasps[:, :3, 3] - centre)),
             "sdf_points": f(scale * (data.sdf_points - centre)), "sdf": f(scale * data.sdf)}
 
 
@@ -102,9 +102,13 @@ def validation_loss(net: GraspDiffusionField, batches: list[dict[str, torch.Tens
 
 
 def load(checkpoint: Path) -> tuple[GraspDiffusionField, dict]:
-    data = torch.load(checkpoint, weights_only=True)
-    net = GraspDiffusionField(SamplerConfig.from_dict(data["model"]))
-    net.load_state_dict(data["state_dict"])
+    """The trained network and the checkpoint's contents; ConfigError when it is not one."""
+    try:
+        data = torch.load(checkpoint, weights_only=True)
+        net = GraspDiffusionField(SamplerConfig.from_dict(data["model"]))
+        net.load_state_dict(data["state_dict"])
+    except (OSError, RuntimeError, KeyError, TypeError, pickle.UnpicklingError) as e:
+        raise ConfigError(f"{checkpoint}: not a sampler checkpoint ({e})") from e
     return net.eval(), data
 
 
