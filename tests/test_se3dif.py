@@ -91,6 +91,8 @@ def test_training_lowers_the_held_out_loss_records_its_data_and_resumes(primitiv
     assert history["step"] == [50, 100, 150]
     assert history["validation"][-1] < history["validation"][0]
     net, meta = load(out)
+    averaged, trained = meta["state_dict"], meta["trained_state_dict"]
+    assert not torch.equal(averaged["energy_net.0.weight"], trained["energy_net.0.weight"])
     assert len(meta["validation_objects"]) == 1 and not set(meta["validation_objects"]) & set(meta["training_objects"])
     for object_id, hashes in meta["data"].items():
         assert hashes["success.npy"] == sha256_file(build / "objects" / object_id / "grasps" / "success.npy")
@@ -99,6 +101,16 @@ def test_training_lowers_the_held_out_loss_records_its_data_and_resumes(primitiv
     assert resumed["step"] == [50, 100, 150, 200] and resumed["validation"][:3] == history["validation"]
     with pytest.raises(ConfigError, match="another model configuration"):
         train(build, out, replace(config, steps=250), CONFIGS["paper"], resume=True)
+
+
+def test_learning_rate_is_constant_then_falls_along_a_cosine_to_its_final_value():
+    from gomp_data.grasps.se3dif.train import TrainConfig, learning_rate
+
+    config = TrainConfig(steps=1000, learning_rate=1e-3, final_learning_rate=1e-5, decay_fraction=0.3)
+    assert learning_rate(1, config) == learning_rate(700, config) == 1e-3
+    assert learning_rate(850, config) == pytest.approx(0.5 * (1e-3 + 1e-5))
+    assert learning_rate(1000, config) == pytest.approx(1e-5)
+    assert learning_rate(999, config) > learning_rate(1000, config)
 
 
 @pytest.fixture(scope="module")

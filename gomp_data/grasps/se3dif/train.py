@@ -7,12 +7,18 @@ augmentation, see `model`). Every grasp gets its own noise level σ, log-uniform
 −ε/σ, the score of that Gaussian; the loss is ‖σ s + ε‖² (the σ²-weighted DSM of SE(3)-DiF),
 plus `sdf_weight` × the L1 error of the predicted signed distance.
 
-The checkpoint holds the weights, the optimiser, both configurations, the split, the hashes of
+The learning rate is constant, then falls along a cosine over the last `decay_fraction` of the
+steps; the weights that are validated, saved and sampled are an exponential moving average of the
+trained ones (`ema_decay`), the usual remedy for the noisy last iterates of score matching.
+
+The checkpoint holds the averaged weights (`state_dict`, what sampling loads), the trained ones
+and the optimiser (what a resumed run continues from), both configurations, the split, the hashes of
 every object's mesh and labels, and the loss history; training resumes from it.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import pickle
 import time
@@ -38,6 +44,11 @@ class TrainConfig:
     grasps_per_object: int = 32
     sdf_points: int = 256
     learning_rate: float = 1e-3
+    final_learning_rate: float = 1e-5
+    decay_fraction: float = 0.3
+    """The learning rate falls from `learning_rate` to `final_learning_rate` over this last part of
+    `steps`; a resumed run with more steps recomputes it for its own total."""
+    ema_decay: float = 0.999
     sdf_weight: float = 1.0
     validation_fraction: float = 0.2
     validate_every: int = 200
@@ -101,6 +112,25 @@ def validation_loss(net: GraspDiffusionField, batches: list[dict[str, torch.Tens
     return total / len(batches)
 
 
+def learning_rate(step: int, config: TrainConfig) -> float:
+    """Constant, then a cosine down to `final_learning_rate` at `config.steps`."""
+    start = config.steps * (1.0 - config.decay_fraction)
+    if step <= start:
+        return config.learning_rate
+    progress = (step - start) / (config.steps - start)
+    low, high = config.final_learning_rate, config.learning_rate
+    return low + 0.5 * (high - low) * (1.0 + math.cos(math.pi * progress))
+
+
+@torch.no_grad()
+def update_average(average: GraspDiffusionField, net: GraspDiffusionField, step: int, decay: float) -> None:
+    """One step of the moving average; its decay grows from 0.1 so that a short run's average
+    is not dominated by the initial weights."""
+    weight = 1.0 - min(decay, (1.0 + step) / (10.0 + step))
+    for a, p in zip(average.parameters(), net.parameters()):
+        a.lerp_(p, weight)
+
+
 def load(checkpoint: Path) -> tuple[GraspDiffusionField, dict]:
     """The trained network and the checkpoint's contents; ConfigError when it is not one."""
     try:
@@ -124,6 +154,7 @@ def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: Sa
     objects = {i: normalised(data[i], model.scale) for i in ids}
     torch.manual_seed(config.seed)
     net = GraspDiffusionField(model)
+    average = copy.deepcopy(net).requires_grad_(False)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
     history: dict = {"step": [], "train": [], "validation": [], "seconds": []}
     meta = {"build": str(Path(build).resolve()), "model": model.to_dict(), "train": asdict(config), "training_objects": training,
@@ -134,7 +165,8 @@ def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: Sa
         trained = SamplerConfig.from_dict(state["model"]).architecture()
         if state["data"] != meta["data"] or trained != model.architecture():
             raise ConfigError(f"{out}: trained on other data or another model configuration; cannot resume from it")
-        net.load_state_dict(state["state_dict"])
+        average.load_state_dict(state["state_dict"])
+        net.load_state_dict(state.get("trained_state_dict", state["state_dict"]))
         optimiser.load_state_dict(state["optimiser"])
         history, start = state["history"], state["step"]
     generator = torch.Generator().manual_seed(config.seed * 1_000_003 + start)
@@ -143,24 +175,25 @@ def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: Sa
     train_list = [objects[i] for i in training]
     running, count, clock = 0.0, 0, time.perf_counter()
     for step in range(start + 1, config.steps + 1):
-        net.train()
+        for group in optimiser.param_groups:
+            group["lr"] = learning_rate(step, config)
         dsm, sdf = losses(net, make_batch(train_list, config, model, generator), generator)
         optimiser.zero_grad()
         (dsm + config.sdf_weight * sdf).backward()
         optimiser.step()
+        update_average(average, net, step, config.ema_decay)
         running, count = running + float(dsm.detach()), count + 1
         validated = None
         if step % config.validate_every == 0 or step == config.steps:
-            net.eval()
-            validated = validation_loss(net, held, config.seed + 2)
+            validated = validation_loss(average, held, config.seed + 2)
             elapsed = (history["seconds"][-1] if history["seconds"] else 0.0) + time.perf_counter() - clock
             history["step"].append(step)
             history["train"].append(running / count)
             history["validation"].append(validated)
             history["seconds"].append(elapsed)
             running, count, clock = 0.0, 0, time.perf_counter()
-            torch.save({"state_dict": net.state_dict(), "optimiser": optimiser.state_dict(), **meta, "step": step,
-                        "history": history}, out)
+            torch.save({"state_dict": average.state_dict(), "trained_state_dict": net.state_dict(),
+                        "optimiser": optimiser.state_dict(), **meta, "step": step, "history": history}, out)
             plot_losses({"train": history["train"], "validation (held-out objects)": history["validation"]},
                         Path(out).with_suffix(".png"), "SE(3) denoising score matching, ‖σ s + ε‖²", "step", history["step"])
         if progress:
