@@ -157,6 +157,25 @@ def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_mod
         assert rates["trained"] >= 0.5 and rates["untrained"] <= 0.1, (object_id, rates)
 
 
+def test_the_cloud_collision_check_agrees_with_the_annotators_fcl_check(ycb_assets):
+    from gomp_data.grasps.annotate import load_assets
+    from gomp_data.grasps.se3dif.data import surface_cloud
+    from gomp_data.grasps.se3dif.evaluate import random_poses
+    from gomp_data.grasps.se3dif.sample import hand_holds_points
+    from gomp_data.gripper import GripperCollider
+
+    out, chosen = ycb_assets
+    for object_id in chosen:
+        _, mesh, hulls = load_assets(out / "objects" / object_id / "assets")
+        rng = np.random.default_rng(0)
+        poses = random_poses(mesh, 400, rng)
+        collides = GripperCollider(hulls).in_collision(poses)
+        held = hand_holds_points(poses, surface_cloud(mesh, rng)[:, :3])
+        assert 0.2 < collides.mean() < 0.9, object_id  # both outcomes are well represented
+        assert not (held & ~collides).any(), object_id  # a cloud point in the hand is a collision
+        assert (held == collides).mean() >= 0.95, (object_id, (held == collides).mean())
+
+
 def test_cli_samples_a_mesh_and_the_grasps_stage_keeps_the_successful_samples(ycb_mesh, tmp_path):
     mesh = ycb_mesh("011_banana")
     sampled = cli("sampler", "sample", "--checkpoint", str(CHECKPOINT), "--mesh", str(mesh), "-n", "20", "--out", str(tmp_path / "g.npy"))
