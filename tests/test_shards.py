@@ -154,7 +154,8 @@ def test_stream_gives_each_record_once_per_epoch_across_workers_and_ranks(built,
 def test_batches_split_back_into_their_records(built):
     records = list(shards.open(str(built)))
     batch = collate(records)
-    assert batch["object_id"] == [r["object_id"] for r in records]
+    assert batch["object_id"].tolist() == [r["object_id"] for r in records]
+    assert batch["hulls"].tolist() == [r["hulls"] for r in records]
     assert batch["surface_points"].shape == (4, 1000, 3)
     for part, record in zip(torch.split(batch["grasp_T_obj_grasp"], batch["grasps_count"].tolist()), records):
         np.testing.assert_array_equal(part.numpy(), record["grasp_T_obj_grasp"])
@@ -172,7 +173,7 @@ def test_batches_split_back_into_their_records(built):
             if isinstance(value, torch.Tensor):
                 assert group[name].dtype == value.dtype and torch.equal(group[name], value), name
             else:
-                assert group[name] == value, name
+                assert group[name].dtype == object and group[name].tolist() == value.tolist(), name
 
 
 def test_rerun_rewrites_nothing_and_reshard_removes_stale_files(built, tmp_path):

@@ -135,8 +135,9 @@ class GraspSets:
 
     def tables(self, units: Sequence[tuple[int, int]] | None = None, columns: Sequence[str] | None = None) -> Iterator[pa.Table]:
         """The row groups of the given units (all by default) as tables, in order. The next one
-        is read and decoded on a background thread while this one is consumed (pyarrow releases
-        the GIL for most of it), which also hides a remote filesystem's latency."""
+        is read and decoded on a background thread, its columns by pyarrow's own threads, while
+        this one is consumed (pyarrow releases the GIL for most of it); that also hides a remote
+        filesystem's latency."""
         units = self.units() if units is None else list(units)
         if not units:
             return
@@ -148,7 +149,7 @@ class GraspSets:
                 shard, group = unit
                 if shard not in files:
                     files[shard] = stack.enter_context(self.parquet(shard))
-                return files[shard].read_row_group(group, columns=list(columns) if columns else None, use_threads=False)
+                return files[shard].read_row_group(group, columns=list(columns) if columns else None, use_threads=True)
 
             pending = pool.submit(read, units[0])
             for following in [*units[1:], None]:

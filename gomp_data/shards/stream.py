@@ -50,12 +50,15 @@ ROW_GROUP = "row_group"
 """`batch_size` for batches that are whole row groups (see `GraspSetStream`)."""
 GROUPS = {f.name: shape(f)[0] for f in SCHEMA if shape(f) and isinstance(shape(f)[0], str)}
 """Per-item columns and the count ("grasps" or "references") their length is."""
+FIELDS = {f.name: (f, dtype(f), item_shape(f), shape(f)) for f in SCHEMA}
+"""Each column's field, bytes dtype, row shape and schema shape, parsed from the metadata once."""
 
 
 def collate(records: Sequence[Record]) -> dict:
     """A batch: fixed-size arrays stacked (B, ...); per-grasp and per-reference arrays
     concatenated along the first axis, with `grasps_count` / `references_count` (B,) to split
-    them (`torch.split(batch["grasp_score"], batch["grasps_count"].tolist())`); strings as lists."""
+    them (`torch.split(batch["grasp_score"], batch["grasps_count"].tolist())`); strings (and
+    the hull lists) as numpy object arrays (see `_objects`)."""
     batch, pieces = {}, {}
     for name in records[0]:
         values = [r[name] for r in records]
@@ -66,7 +69,7 @@ def collate(records: Sequence[Record]) -> dict:
         elif isinstance(values[0], (np.ndarray, np.generic)):
             pieces[name] = (True, values)
         else:
-            batch[name] = values
+            batch[name] = _objects(values)
     return batch | _packed(pieces)
 
 
@@ -75,11 +78,9 @@ def collate_table(table: pa.Table) -> dict:
     per column and no per-record arrays: a bytes column's rows are already contiguous."""
     n, batch, pieces = table.num_rows, {}, {}
     for name in table.column_names:
-        field, column = SCHEMA.field(name), one_array(table.column(name))
-        kind = dtype(field)
+        (field, kind, dims, fixed), column = FIELDS[name], one_array(table.column(name))
         if kind is not None:
             values, ends = binary_values(column, kind)
-            dims = item_shape(field)
             if name in GROUPS:
                 size = math.prod(dims[1:])
                 pieces.setdefault(f"{GROUPS[name]}_count", (False, [(np.diff(ends) // size).astype(np.int64)]))
@@ -87,12 +88,22 @@ def collate_table(table: pa.Table) -> dict:
             else:
                 pieces[name] = (False, [values.reshape(n, *dims)])
         elif pa.types.is_fixed_size_list(field.type):
-            pieces[name] = (False, [column.flatten().to_numpy().reshape(n, *shape(field))])
+            pieces[name] = (False, [column.flatten().to_numpy().reshape(n, *fixed)])
         elif pa.types.is_floating(field.type):
             pieces[name] = (False, [column.to_numpy()])
         else:
-            batch[name] = column.to_pylist()
+            batch[name] = _objects(column.to_pylist())
     return batch | _packed(pieces)
+
+
+def _objects(values: list) -> np.ndarray:
+    """A batch's strings (or lists of strings) as a numpy object array, which DataLoader passes
+    on as it is: a list it walks element by element, and on the YCB row-group batches that walk
+    over the hull paths was 45% of the stream's time."""
+    out = np.empty(len(values), dtype=object)
+    for i, value in enumerate(values):
+        out[i] = value
+    return out
 
 
 def _packed(pieces: dict[str, tuple[bool, list]]) -> dict[str, torch.Tensor]:

@@ -23,8 +23,11 @@ from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION, dtype
 
 SHARD_DIR = "graspsets"
 MANIFEST = "manifest.json"
-ROW_GROUP_SIZE = 16
-"""Rows per Parquet row group: the unit readers split across workers and ranks."""
+ROW_GROUP_SIZE = 32
+"""Rows per Parquet row group: the unit readers split across workers and ranks. Decoding a row
+group costs a fixed amount per column (42 of them) besides its bytes: on the YCB shards 32 rows
+read 1.2–1.6× faster than 16 (64: a little faster still, but too coarse to share a small build
+between two workers)."""
 DICTIONARY_COLUMNS = [f.name for f in SCHEMA if pa.types.is_string(f.type)]
 """Dictionary encoding only where values repeat: on float arrays it made shards 1.5× larger and
 reads 2× slower."""
