@@ -11,10 +11,11 @@ so their record counts can differ by up to one row group per slot: under DDP, wr
 
 Ask the stream for batches (`batch_size=B`, DataLoader `batch_size=None`): a DataLoader worker
 hands the main process one shared-memory segment per item it yields, and a batch amortises it
-over B records. On 2 cores, full records stream fastest with no workers (2,900 records/s in
-batches of 16 and 3,700 in row-group batches, against 2,600 and 2,500 with 2 workers: creating
-and mapping each batch's segment costs more than the second decoder gains); with more cores, or
-fewer columns, workers pay (benchmarks/shards_read.py, BENCHMARKS.md).
+over B records. On 2 cores, full records stream fastest with no workers (about 6,000 records/s
+in row-group batches and 3,500–4,300 in batches of 16, against 3,100–3,700 and 2,300–3,200
+with 2 workers: creating and mapping each batch's segment costs more than a second decoding
+process gains, and pyarrow already decodes on both cores); with more cores, or fewer columns,
+workers pay (benchmarks/shards_read.py, BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -139,8 +140,8 @@ class GraspSetStream(IterableDataset):
     shuffle_buffer: records held for shuffling (0: units in order, records in order).
     batch_size: yield `collate`d batches of this many records (the last may be smaller) instead
       of single records (with DataLoader, pass DataLoader `batch_size=None`). `"row_group"`:
-      each batch is one whole row group (16 records), made with one copy per column and twice as
-      fast; the same records then always share a batch, and `shuffle_buffer` > 0 only permutes
+      each batch is one whole row group (32 records), made with one copy per column and 1.4–1.7×
+      faster; the same records then always share a batch, and `shuffle_buffer` > 0 only permutes
       the row groups every epoch.
     columns: read only these columns (all by default).
     """

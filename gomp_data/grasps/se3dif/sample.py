@@ -33,8 +33,8 @@ def noise_levels(net: GraspDiffusionField) -> torch.Tensor:
 def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int = 0, batch: int = 512) -> np.ndarray:
     """(n, 4, 4) grasps (object frame, float64) for an object given by its oriented surface
     cloud (N, 6): points (m) and outward normals, as `data.surface_cloud` gives. With the
-    configuration's `oversample` k > 1, k·n grasps are drawn and the n of lowest energy at σ_min
-    returned, those clear of the cloud first (see the module docstring), for k times the cost."""
+    configuration's `oversample` k > 1, k·n grasps are drawn and the best n returned: those clear
+    of the cloud first, then by energy at σ_min (see the module docstring), for k times the cost."""
     k = net.config.oversample
     drawn = _langevin(net, cloud, k * n, seed, batch)
     return _ranked(net, cloud, drawn, n, seed) if k > 1 else drawn
