@@ -74,8 +74,8 @@ class SamplerConfig:
     """Annealed Langevin steps from sigma_max to sigma_min; one more gradient for the final denoise."""
     oversample: int = 4
     """Grasps sampled per grasp returned, the best ones kept (clear of the cloud, then lowest
-    energy: `sample`). For the same cost, 10 steps
-    × 4 doubled the trial success of 40 steps × 1 (5,000-step checkpoint, BENCHMARKS.md)."""
+    energy: `sample`). For the same cost, 10 steps × 4 doubled the trial success of 40 steps × 1
+    (5,000-step checkpoint, energy ranking alone, BENCHMARKS.md)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
