@@ -49,10 +49,10 @@ def to_tensors(record: Record) -> dict:
 
 ROW_GROUP = "row_group"
 """`batch_size` for batches that are whole row groups (see `GraspSetStream`)."""
-GROUPS = {f.name: shape(f)[0] for f in SCHEMA if shape(f) and isinstance(shape(f)[0], str)}
-"""Per-item columns and the count ("grasps" or "references") their length is."""
 FIELDS = {f.name: (f, dtype(f), item_shape(f), shape(f)) for f in SCHEMA}
 """Each column's field, bytes dtype, row shape and schema shape, parsed from the metadata once."""
+GROUPS = {name: dims[0] for name, (_, _, _, dims) in FIELDS.items() if dims and isinstance(dims[0], str)}
+"""Per-item columns and the count ("grasps" or "references") their length is."""
 
 
 def collate(records: Sequence[Record]) -> dict:

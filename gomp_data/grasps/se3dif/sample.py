@@ -20,7 +20,7 @@ import torch
 
 from gomp_data.grasps.se3dif.data import normalised_cloud
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations
-from gomp_data.grasps.se3dif.model import GraspDiffusionField
+from gomp_data.grasps.se3dif.model import GraspDiffusionField, Shape
 from gomp_data.gripper import collision_boxes
 
 
@@ -36,14 +36,14 @@ def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int
     configuration's `oversample` k > 1, k·n grasps are drawn and the best n returned: those clear
     of the cloud first, then by energy at σ_min (see the module docstring), for k times the cost."""
     k = net.config.oversample
-    drawn = _langevin(net, cloud, k * n, seed, batch)
-    return _ranked(net, cloud, drawn, n, seed) if k > 1 else drawn
+    shape, centre = _shape(net, cloud, seed)
+    drawn = _langevin(net, shape, centre, k * n, seed, batch)
+    return _ranked(net, shape, centre, cloud, drawn, n) if k > 1 else drawn
 
 
-def _langevin(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int, batch: int) -> np.ndarray:
+def _langevin(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, n: int, seed: int, batch: int) -> np.ndarray:
     c = net.config
     generator = torch.Generator().manual_seed(seed)
-    shape, centre = _shape(net, cloud, seed)
     sigmas = noise_levels(net)
     out = []
     for start in range(0, n, batch):
@@ -69,10 +69,9 @@ def _shape(net: GraspDiffusionField, cloud: np.ndarray, seed: int):
     return net.encode(torch.as_tensor(normalised_cloud(points, centre, c.scale), dtype=torch.float32)[None]), centre
 
 
-def _ranked(net: GraspDiffusionField, cloud: np.ndarray, grasps: np.ndarray, n: int, seed: int) -> np.ndarray:
+def _ranked(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, cloud: np.ndarray, grasps: np.ndarray, n: int) -> np.ndarray:
     """The n best of `grasps`: clear of the cloud before colliding, then lowest energy first."""
     c = net.config
-    shape, centre = _shape(net, cloud, seed)
     R = torch.as_tensor(grasps[:, :3, :3], dtype=torch.float32)[None]
     t = torch.as_tensor(c.scale * (grasps[:, :3, 3] - centre), dtype=torch.float32)[None]
     energy = net.energy(R, t, torch.full((1, len(grasps)), c.sigma_min), shape)[0].numpy()
