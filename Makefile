@@ -13,12 +13,13 @@ STAMP  := $(VENV)/.installed
 
 setup: $(STAMP)
 
-# Reinstall only when the project's metadata changes; the package itself is editable.
-$(STAMP): pyproject.toml
+# Reinstall only when the project's metadata or pinned versions change; the package itself is
+# editable. constraints.txt pins the libraries that decide a build's bytes (it says why).
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet --retries 1 --no-deps --extra-index-url $(TORCH_INDEX) '$(TORCH)'
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	touch $(STAMP)
 
 demo: setup
