@@ -11,9 +11,11 @@ import trimesh
 from pxr import Usd, UsdPhysics
 
 from gomp_data.assets.build import AssetParams, build_assets
-from gomp_data.assets.decompose import limit_vertices, merge_hulls
+from gomp_data.assets.decompose import decompose, limit_vertices, merge_hulls
 from gomp_data.assets.fidelity import FidelityTarget, SurfaceDistance, measure
-from gomp_data.assets.repair import load_mesh, repair
+from gomp_data.assets.repair import load_mesh, manifold_to_trimesh, repair
+from gomp_data.assets.trim import best_slab, sample_in_hull, trim_hulls
+from gomp_data.datasets import primitives
 from gomp_data.errors import MeshError
 
 
@@ -125,6 +127,39 @@ def test_surface_distance_is_exact_where_it_matters_and_never_low():
     assert (fast[~far] <= 1e-3 + 1e-12).all()
 
 
+def test_points_sampled_in_a_hull_are_uniform():
+    cube = trimesh.creation.box((1.0, 1.0, 1.0)).vertices + 0.5
+    points = sample_in_hull(cube, 80000, np.random.default_rng(0))
+    assert points.min() >= -1e-12 and points.max() <= 1 + 1e-12
+    octant = (points > 0.5) @ [1, 2, 4]
+    np.testing.assert_allclose(np.bincount(octant, minlength=8) / len(points), 1 / 8, atol=0.005)
+
+
+def test_best_slab_keeps_the_heaviest_run():
+    weight = np.array([-1.0, -1.0, 2.0, -1.0, 3.0, -1.0, -5.0, 1.0])
+    projection = np.arange(8.0)[::-1]  # the order is the projection's, not the array's
+    assert best_slab(projection, weight) == (4.0, 3.0, 5.0)
+
+
+def test_trimming_drops_empty_hulls_and_leaves_full_ones():
+    box = trimesh.creation.box((0.1, 0.06, 0.04))
+    away = box.vertices + [0.3, 0.0, 0.0]
+    trimmed = trim_hulls(box, [box.vertices, away])
+    assert len(trimmed) == 1
+    assert trimesh.convex.convex_hull(trimmed[0]).volume == pytest.approx(box.volume, rel=1e-6)
+
+
+def test_a_thin_curved_wall_is_trimmed_to_the_fidelity_target():
+    """A bowl with a 1 mm wall, as YCB's 024_bowl: CoACD's hulls fill 2.5 times its volume."""
+    bowl = manifold_to_trimesh(primitives.bowl(radius=0.08, height=0.06, wall=0.001, foot_radius=0.04))
+    result = decompose(bowl, seed=0)
+    plain = [a for a in result.attempts if a["threshold"] is not None and not a["trimmed"]]
+    assert plain[0]["volume_ratio"] > 2.0
+    assert result.trimmed and result.meets_target, result.attempts
+    assert len(result.hulls) <= 64 and all(len(h.vertices) <= 64 for h in result.hulls)
+    assert result.fidelity.surface_p95 < 0.002
+
+
 @pytest.fixture(scope="module")
 def mug_assets(ycb_mesh, tmp_path_factory):
     out = tmp_path_factory.mktemp("mug_assets")
@@ -136,6 +171,7 @@ def test_mug_assets_meet_budget_and_fidelity(mug_assets):
     out, meta = mug_assets
     assert 1 <= meta["hull_count"] <= 64 and meta["hull_max_vertices"] <= 64
     assert meta["fidelity"]["meets_target"], meta["decomposition"]
+    assert not meta["decomposition"]["trimmed"]  # plain hulls meet the target, so they are kept
     hulls = [trimesh.load(out / f, force="mesh") for f in meta["hull_files"]]
     assert all(len(h.vertices) <= 64 for h in hulls)
     assert json.loads((out / "meta.json").read_text()) == meta

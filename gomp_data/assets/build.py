@@ -116,7 +116,11 @@ def build_assets(
         "hull_max_vertices": max(len(h.vertices) for h in decomposition.hulls),
         "hull_files": hull_files,
         "fidelity": decomposition.fidelity.to_dict() | {"meets_target": decomposition.meets_target},
-        "decomposition": {"threshold": decomposition.threshold, "attempts": decomposition.attempts},
+        "decomposition": {
+            "threshold": decomposition.threshold,
+            "trimmed": decomposition.trimmed,
+            "attempts": decomposition.attempts,
+        },
         "repair": {
             "dropped_components": report.dropped_components,
             "dropped_faces": report.dropped_faces,

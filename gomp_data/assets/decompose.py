@@ -6,8 +6,10 @@ Instead, hulls are merged greedily by the empty volume a merge adds (cheap with 
 hull is then reduced to the vertex budget by incremental farthest-point hull construction.
 The single convex hull is tried first (most scanned objects are nearly convex and CoACD would
 spend seconds confirming it); then concavity thresholds coarse to fine, until a CoACD result
-has overflowed the hull budget. The first result that
-meets the fidelity target wins, otherwise the closest one is kept and reported as missing it.
+has overflowed the hull budget. A CoACD result that holds too much empty volume (the hulls of
+thin curved walls fill the space beside them) is also tried trimmed to its walls (`trim`). The
+first result that meets the fidelity target wins, otherwise the closest one is kept and reported
+as missing it.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from gomp_data.assets import fidelity as fid
 from gomp_data.assets.repair import manifold_to_trimesh, trimesh_to_manifold
+from gomp_data.assets.trim import TrimParams, trim_hulls
 from gomp_data.errors import DecompositionError
 
 coacd.set_log_level("error")
@@ -49,12 +52,14 @@ class DecompositionParams:
     mcts_nodes: int = 10
     mcts_depth: int = 2
     resolution: int = 1000
+    trim: TrimParams = field(default_factory=TrimParams)
     target: fid.FidelityTarget = field(default_factory=fid.FidelityTarget)
 
     def to_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "target"}
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("target", "trim")}
         d["thresholds"] = list(self.thresholds)
         d["target"] = vars(self.target)
+        d["trim"] = self.trim.to_dict()
         return d
 
     @classmethod
@@ -64,6 +69,8 @@ class DecompositionParams:
             d["thresholds"] = tuple(d["thresholds"])
         if "target" in d:
             d["target"] = fid.FidelityTarget(**d["target"])
+        if "trim" in d:
+            d["trim"] = TrimParams.from_dict(d["trim"])
         return cls(**d)
 
 
@@ -73,6 +80,8 @@ class Decomposition:
     fidelity: fid.Fidelity
     threshold: float | None
     """CoACD concavity threshold of the kept result; None when it is the single convex hull."""
+    trimmed: bool
+    """Whether the kept hulls were cut down to the mesh's walls (`trim`); then they no longer contain it."""
     meets_target: bool
     attempts: list[dict]
     """Per threshold tried: hull count and fidelity (deterministic, goes into meta.json)."""
@@ -208,6 +217,18 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
     free_volume = params.merge_volume_fraction * float(mesh.volume)
     distance = fid.SurfaceDistance(mesh, seed=seed)
     attempts, seconds, best, overflows = [], [], None, 0
+
+    def attempt(parts: list[np.ndarray], threshold: float | None, pieces: int, trimmed: bool, start: float) -> Decomposition:
+        hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
+        quality = fid.measure(mesh, hulls, seed=seed, distance=distance, target=params.target)
+        ok = quality.meets(params.target)
+        attempts.append(
+            {"threshold": threshold, "pieces": pieces, "hulls": len(hulls), "trimmed": trimmed, "meets_target": ok}
+            | quality.to_dict()
+        )
+        seconds.append(time.perf_counter() - start)
+        return Decomposition(hulls, quality, threshold, trimmed, ok, attempts, seconds)
+
     for threshold in (None, *params.thresholds):
         if overflows >= params.max_overflows:
             break
@@ -222,15 +243,18 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
             parts = merge_hulls(parts, params.max_hulls, free_volume) if parts else parts
         if not parts:
             continue
-        hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
-        quality = fid.measure(mesh, hulls, seed=seed, distance=distance, target=params.target)
-        ok = quality.meets(params.target)
-        attempts.append({"threshold": threshold, "pieces": pieces, "hulls": len(hulls), "meets_target": ok} | quality.to_dict())
-        seconds.append(time.perf_counter() - start)
-        candidate = Decomposition(hulls, quality, threshold, ok, attempts, seconds)
-        if best is None or quality.excess(params.target) < best.fidelity.excess(params.target):
-            best = candidate
-        if ok:
+        candidates = [attempt(parts, threshold, pieces, False, start)]
+        # Trimming gives up containing the mesh, so it is tried only on CoACD hulls that hold too
+        # much empty volume (thin curved walls), before a finer threshold would add pieces.
+        if threshold is not None and candidates[0].fidelity.volume_ratio > params.target.volume_ratio_max:
+            start = time.perf_counter()
+            trimmed = trim_hulls(mesh, [h.vertices for h in candidates[0].hulls], params.trim, seed)
+            if trimmed:
+                candidates.append(attempt(trimmed, threshold, pieces, True, start))
+        for candidate in candidates:
+            if best is None or candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
+                best = candidate
+        if best.meets_target:
             break
     if best is None:
         raise DecompositionError("CoACD returned no hull with volume at any threshold")

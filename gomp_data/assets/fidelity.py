@@ -54,9 +54,9 @@ def hull_planes(hull: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     return normals, -np.einsum("ij,ij->i", normals, hull.triangles[:, 0])
 
 
-def union_volume(hulls: list[trimesh.Trimesh]) -> float:
-    """Exact volume of the union of convex hulls (overlaps counted once), via manifold3d."""
-    solids = [manifold3d.Manifold.hull_points(np.asarray(h.vertices, dtype=np.float64)) for h in hulls]
+def union_volume(hulls: list[np.ndarray]) -> float:
+    """Exact volume of the union of the convex hulls of point sets (overlaps counted once), via manifold3d."""
+    solids = [manifold3d.Manifold.hull_points(np.asarray(h, dtype=np.float64)) for h in hulls]
     return float(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).volume())
 
 
@@ -114,7 +114,7 @@ def measure(
     When a `target` is given and the volume ratio already misses it, the distances stay k-d tree
     upper bounds: the exact pass is slow for hulls far from the surface and cannot change the verdict.
     """
-    volume_ratio = union_volume(hulls) / float(mesh.volume)
+    volume_ratio = union_volume([h.vertices for h in hulls]) / float(mesh.volume)
     exact = target is None or target.volume_ratio_min <= volume_ratio <= target.volume_ratio_max
     points = outer_surface_samples(hulls, samples, seed)
     d = (distance or SurfaceDistance(mesh, seed=seed))(points, exact=exact)
