@@ -98,6 +98,10 @@ def main() -> None:
                 "surface_p95_mm": 1000 * meta["fidelity"]["surface_p95"],
                 "meets_target": meta["fidelity"]["meets_target"],
                 "threshold": meta["decomposition"]["threshold"],
+                "trimmed": meta["decomposition"]["trimmed"],
+                "trim_s": sum(
+                    s for a, s in zip(meta["decomposition"]["attempts"], t["decompose_attempts"]) if a["trimmed"]
+                ),
             }
             | check_object(folder, meta)
         )
@@ -115,6 +119,7 @@ def main() -> None:
         "surface_p95_mm": summary([r["surface_p95_mm"] for r in rows]),
         "hulls": summary([r["hulls"] for r in rows]),
         "meets_target": sum(r["meets_target"] for r in rows),
+        "trimmed": [r["object"] for r in rows if r["trimmed"]],
         "missing_target": [r["object"] for r in rows if not r["meets_target"]],
         "mass_err_max": max(r["mass_err"] for r in rows),
         "inertia_err_max": max(r["inertia_err"] for r in rows),

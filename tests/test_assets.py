@@ -14,7 +14,7 @@ from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.assets.decompose import decompose, limit_vertices, merge_hulls
 from gomp_data.assets.fidelity import FidelityTarget, SurfaceDistance, measure
 from gomp_data.assets.repair import load_mesh, manifold_to_trimesh, repair
-from gomp_data.assets.trim import best_slab, sample_in_hull, trim_hulls
+from gomp_data.assets.trim import TrimParams, best_slab, sample_in_hull, trim_hull, trim_hulls
 from gomp_data.datasets import primitives
 from gomp_data.errors import MeshError
 
@@ -147,6 +147,13 @@ def test_trimming_drops_empty_hulls_and_leaves_full_ones():
     trimmed = trim_hulls(box, [box.vertices, away])
     assert len(trimmed) == 1
     assert trimesh.convex.convex_hull(trimmed[0]).volume == pytest.approx(box.volume, rel=1e-6)
+    # A hull whose only mesh sample is a single point would be cut to a slab of no thickness
+    # (065-c_cups met this): it is dropped, not turned into a hull without points.
+    cube = trimesh.creation.box((1.0, 1.0, 1.0)).vertices
+    points = sample_in_hull(cube, 500, np.random.default_rng(0))
+    one = np.zeros(len(points), dtype=bool)
+    one[7] = True
+    assert trim_hull(cube, points, one, 1.0, TrimParams()) is None
 
 
 def test_a_thin_curved_wall_is_trimmed_to_the_fidelity_target():

@@ -108,10 +108,10 @@ def trim_hull(
         if kept - weight.sum() < params.min_gain * len(weight):
             break
         solid = solid.trim_by_plane(direction, low).trim_by_plane(-direction, -high)
+        if solid.volume() <= 1e-12:  # a slab as thin as one sample: nothing worth a hull
+            return None
         inside = (points @ direction >= low) & (points @ direction <= high)
         points, weight = points[inside], weight[inside]
-    if solid.volume() <= 1e-12:
-        return None
     return _vertices(solid)
 
 
