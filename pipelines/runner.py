@@ -218,7 +218,7 @@ def run_object(spec: ObjectSpec, config: BuildConfig) -> ObjectOutcome:
 def library_versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
-    names = ("numpy", "trimesh", "manifold3d", "coacd", "mujoco", "usd-core", "scipy", "pyarrow")
+    names = ("numpy", "trimesh", "manifold3d", "coacd", "mujoco", "usd-core", "scipy", "pyarrow", "python-fcl", "embreex")
     found = {}
     for name in names:
         try:

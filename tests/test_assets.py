@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 from pxr import Usd, UsdPhysics
+from scipy.spatial import ConvexHull
 
 from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.assets.decompose import decompose, limit_vertices, merge_hulls
@@ -128,11 +129,18 @@ def test_surface_distance_is_exact_where_it_matters_and_never_low():
 
 
 def test_points_sampled_in_a_hull_are_uniform():
-    cube = trimesh.creation.box((1.0, 1.0, 1.0)).vertices + 0.5
-    points = sample_in_hull(cube, 80000, np.random.default_rng(0))
-    assert points.min() >= -1e-12 and points.max() <= 1 + 1e-12
-    octant = (points > 0.5) @ [1, 2, 4]
-    np.testing.assert_allclose(np.bincount(octant, minlength=8) / len(points), 1 / 8, atol=0.005)
+    """Against rejection sampling in a lopsided hull: the same mean and covariance (a sampler
+    that picks tetrahedra by count instead of volume, or leans to the centre, fails)."""
+    rng = np.random.default_rng(0)
+    cloud = rng.normal(size=(30, 3)) * [0.03, 0.02, 0.01] + [0.1, 0.0, -0.05]
+    cloud[0] = [0.2, 0.05, -0.05]  # one far vertex makes the hull's fan tetrahedra very unequal
+    planes = ConvexHull(cloud).equations
+    points = sample_in_hull(cloud, 80000, rng)
+    assert (points @ planes[:, :3].T + planes[:, 3] <= 1e-12).all()
+    box = rng.uniform(cloud.min(axis=0), cloud.max(axis=0), size=(600000, 3))
+    reference = box[(box @ planes[:, :3].T + planes[:, 3] <= 0).all(axis=1)]
+    np.testing.assert_allclose(points.mean(axis=0), reference.mean(axis=0), atol=5e-4)
+    np.testing.assert_allclose(np.cov(points.T), np.cov(reference.T), rtol=0.05, atol=1e-6)
 
 
 def test_best_slab_keeps_the_heaviest_run():

@@ -84,7 +84,7 @@ class Decomposition:
     """Whether the kept hulls were cut down to the mesh's walls (`trim`); then they no longer contain it."""
     meets_target: bool
     attempts: list[dict]
-    """Per threshold tried: hull count and fidelity (deterministic, goes into meta.json)."""
+    """Per attempt (a threshold, plain or trimmed): hull count and fidelity (deterministic, goes into meta.json)."""
     seconds: list[float]
     """Wall time per attempt (not deterministic, so kept apart from `attempts`)."""
 
@@ -258,5 +258,4 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
             break
     if best is None:
         raise DecompositionError("CoACD returned no hull with volume at any threshold")
-    best.attempts, best.seconds = attempts, seconds
     return best

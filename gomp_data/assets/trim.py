@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import manifold3d
 import numpy as np
 import trimesh
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 from gomp_data.assets.fidelity import union_volume
 
@@ -38,7 +38,7 @@ class TrimParams:
     max_cuts: int = 4
     """Slabs per hull; each is along the best of the hull's principal axes and largest faces."""
     min_gain: float = 0.02
-    """Stop cutting a hull when a slab would remove less than this fraction of its samples' weight."""
+    """Stop cutting a hull when a slab would gain less weight than this times its remaining samples."""
 
     def to_dict(self) -> dict:
         return vars(self) | {"empty_weights": list(self.empty_weights)}
@@ -99,9 +99,11 @@ def trim_hull(
     weight = np.where(in_mesh, 1.0, -empty_weight)
     solid = manifold3d.Manifold.hull_points(vertices)
     for _ in range(params.max_cuts):
-        best = max(
-            ((*best_slab(points @ d, weight), d) for d in _directions(_vertices(solid))), key=lambda c: c[0]
-        )
+        try:
+            directions = _directions(_vertices(solid))
+        except QhullError:  # cut so thin that qhull sees it flat: no volume to collide with
+            return None
+        best = max(((*best_slab(points @ d, weight), d) for d in directions), key=lambda c: c[0])
         kept, low, high, direction = best
         if kept <= 0.0:
             return None
@@ -124,6 +126,8 @@ def trim_hulls(
     Hulls that hold more empty space than mesh are dropped. Inside-the-mesh tests are trimesh's
     ray tests (Embree where installed): manifold3d 3.5, which constraints.txt pins, has no
     winding numbers."""
+    if not hulls:
+        return []
     rng = np.random.default_rng(seed)
     samples = [sample_in_hull(h, params.samples_per_hull, rng) for h in hulls]
     in_mesh = mesh.contains(np.concatenate(samples))
