@@ -14,20 +14,16 @@ import argparse
 import json
 from pathlib import Path
 
-import manifold3d
 import numpy as np
 import trimesh
 
+from gomp_data.assets.fidelity import union_solid
 from gomp_data.assets.repair import trimesh_to_manifold
 
 
 def coverage(folder: Path, meta: dict) -> float:
     mesh = trimesh_to_manifold(trimesh.load(folder / "mesh.obj", force="mesh", process=False))
-    hulls = [
-        manifold3d.Manifold.hull_points(np.asarray(trimesh.load(folder / f, force="mesh", process=False).vertices))
-        for f in meta["hull_files"]
-    ]
-    union = manifold3d.Manifold.batch_boolean(hulls, manifold3d.OpType.Add)
+    union = union_solid([trimesh.load(folder / f, force="mesh", process=False).vertices for f in meta["hull_files"]])
     return float((union ^ mesh).volume() / mesh.volume())
 
 

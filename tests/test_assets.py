@@ -13,8 +13,8 @@ from scipy.spatial import ConvexHull
 
 from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.assets.decompose import decompose, limit_vertices, merge_hulls
-from gomp_data.assets.fidelity import FidelityTarget, SurfaceDistance, measure
-from gomp_data.assets.repair import load_mesh, manifold_to_trimesh, repair
+from gomp_data.assets.fidelity import FidelityTarget, SurfaceDistance, measure, union_solid
+from gomp_data.assets.repair import load_mesh, manifold_to_trimesh, repair, trimesh_to_manifold
 from gomp_data.assets.trim import TrimParams, best_slab, sample_in_hull, trim_hull, trim_hulls
 from gomp_data.datasets import primitives
 from gomp_data.errors import MeshError
@@ -173,6 +173,9 @@ def test_a_thin_curved_wall_is_trimmed_to_the_fidelity_target():
     assert result.trimmed and result.meets_target, result.attempts
     assert len(result.hulls) <= 64 and all(len(h.vertices) <= 64 for h in result.hulls)
     assert result.fidelity.surface_p95 < 0.002
+    # Neither bound sees wall left outside every hull; here 0.82 of the bowl stays covered.
+    solid = trimesh_to_manifold(bowl)
+    assert (union_solid([h.vertices for h in result.hulls]) ^ solid).volume() / solid.volume() > 0.75
 
 
 @pytest.fixture(scope="module")

@@ -54,10 +54,15 @@ def hull_planes(hull: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     return normals, -np.einsum("ij,ij->i", normals, hull.triangles[:, 0])
 
 
-def union_volume(hulls: list[np.ndarray]) -> float:
-    """Exact volume of the union of the convex hulls of point sets (overlaps counted once), via manifold3d."""
+def union_solid(hulls: list[np.ndarray]) -> manifold3d.Manifold:
+    """The union of the convex hulls of point sets as one manifold3d solid (overlaps counted once)."""
     solids = [manifold3d.Manifold.hull_points(np.asarray(h, dtype=np.float64)) for h in hulls]
-    return float(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).volume())
+    return manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
+
+
+def union_volume(hulls: list[np.ndarray]) -> float:
+    """Exact volume of the union of the convex hulls of point sets."""
+    return float(union_solid(hulls).volume())
 
 
 def outer_surface_samples(
