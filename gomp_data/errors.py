@@ -18,10 +18,6 @@ class MeshError(GompDataError):
     """A mesh is unusable: empty, unparsable, non-finite, flat, not repairable."""
 
 
-class DecompositionError(GompDataError):
-    """Convex decomposition could not meet its hull budget and fidelity target."""
-
-
 class Rejected(GompDataError):
     """The object was processed correctly but a stage has nothing to give for it (no graspable
     resting pose, say): reported with its reason, not counted as a failed build."""

@@ -117,10 +117,14 @@ def test_fidelity_of_an_exact_and_a_bloated_decomposition():
 
 
 def test_surface_distance_is_exact_where_it_matters_and_never_low():
-    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
     rng = np.random.default_rng(1)
-    points = sphere.sample(2000, seed=2) * rng.uniform(0.9, 1.1, size=(2000, 1))
-    _, exact, _ = trimesh.proximity.closest_point(sphere, points)
+    points = sphere.sample(1000, seed=2) * rng.uniform(0.7, 1.3, size=(1000, 1))
+    # Brute force over every triangle (trimesh.proximity.closest_point misses the nearest
+    # triangle by about 1e-6 m for a few of these points).
+    pairs = np.repeat(points, len(sphere.faces), axis=0)
+    closest = trimesh.triangles.closest_point(np.tile(sphere.triangles, (len(points), 1, 1)), pairs)
+    exact = np.linalg.norm(pairs - closest, axis=1).reshape(len(points), -1).min(axis=1)
     fast = SurfaceDistance(sphere)(points)
     assert (fast >= exact - 1e-12).all()
     far = exact > 1e-3
@@ -173,9 +177,18 @@ def test_a_thin_curved_wall_is_trimmed_to_the_fidelity_target():
     assert result.trimmed and result.meets_target, result.attempts
     assert len(result.hulls) <= 64 and all(len(h.vertices) <= 64 for h in result.hulls)
     assert result.fidelity.surface_p95 < 0.002
-    # Neither bound sees wall left outside every hull; here 0.82 of the bowl stays covered.
+    # Neither bound sees wall left outside every hull; here 0.69 of the bowl stays covered (0.82
+    # when the trimmed hulls came from CoACD at 0.05, before 0.1 was tried first).
     solid = trimesh_to_manifold(bowl)
-    assert (union_solid([h.vertices for h in result.hulls]) ^ solid).volume() / solid.volume() > 0.75
+    assert (union_solid([h.vertices for h in result.hulls]) ^ solid).volume() / solid.volume() > 0.6
+
+
+def test_plain_hulls_that_meet_the_target_are_kept():
+    """An L-shaped bookend: two CoACD pieces fit it, so they are neither kept apart nor trimmed."""
+    bookend = manifold_to_trimesh(primitives.bookend(width=0.14, depth=0.12, height=0.16, thickness=0.02))
+    result = decompose(bookend, seed=0)
+    assert result.meets_target and not result.trimmed
+    assert [(a["threshold"], a["hulls"]) for a in result.attempts] == [(None, 1), (0.1, 2)]
 
 
 @pytest.fixture(scope="module")
@@ -189,7 +202,6 @@ def test_mug_assets_meet_budget_and_fidelity(mug_assets):
     out, meta = mug_assets
     assert 1 <= meta["hull_count"] <= 64 and meta["hull_max_vertices"] <= 64
     assert meta["fidelity"]["meets_target"], meta["decomposition"]
-    assert not meta["decomposition"]["trimmed"]  # plain hulls meet the target, so they are kept
     hulls = [trimesh.load(out / f, force="mesh") for f in meta["hull_files"]]
     assert all(len(h.vertices) <= 64 for h in hulls)
     assert json.loads((out / "meta.json").read_text()) == meta

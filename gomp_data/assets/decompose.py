@@ -6,16 +6,18 @@ Instead, hulls are merged greedily by the empty volume a merge adds (cheap with 
 hull is then reduced to the vertex budget by incremental farthest-point hull construction.
 The single convex hull is tried first (most scanned objects are nearly convex and CoACD would
 spend seconds confirming it); then concavity thresholds coarse to fine, until a CoACD result
-has overflowed the hull budget. A CoACD result that holds too much empty volume (the hulls of
-thin curved walls fill the space beside them) is also tried trimmed to its walls (`trim`). The
-first result that meets the fidelity target wins, otherwise the closest one is kept and reported
-as missing it.
+has overflowed the hull budget. Each CoACD run costs about as much per cut whatever the piece
+(BENCHMARKS.md), so one result is made to meet the target in cheaper ways before a finer
+threshold is run: its pieces merged, then kept apart, then trimmed to the mesh's walls (`trim`).
+The first result that meets the fidelity target wins, otherwise the closest one is kept and
+reported as missing it.
 """
 
 from __future__ import annotations
 
 import heapq
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import coacd
@@ -26,7 +28,6 @@ from scipy.spatial import ConvexHull, QhullError
 from gomp_data.assets import fidelity as fid
 from gomp_data.assets.repair import manifold_to_trimesh, trimesh_to_manifold
 from gomp_data.assets.trim import TrimParams, trim_hulls
-from gomp_data.errors import DecompositionError
 
 coacd.set_log_level("error")
 
@@ -35,7 +36,7 @@ coacd.set_log_level("error")
 class DecompositionParams:
     """Defaults measured on the YCB set (BENCHMARKS.md): fast for solids, bounded for shells."""
 
-    thresholds: tuple[float, ...] = (0.05, 0.03, 0.02)
+    thresholds: tuple[float, ...] = (0.1, 0.05, 0.03)
     max_overflows: int = 1
     """Stop refining once this many CoACD results exceeded the hull budget: a finer threshold
     then only adds pieces that the merge must fuse again (thin shells, BENCHMARKS.md)."""
@@ -164,18 +165,30 @@ def limit_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
     if len(points) <= max_vertices:
         return points
     chosen = list(_initial_simplex(points))
-    while len(chosen) < max_vertices:
+    # The hull only grows, so a point inside it stays inside: only the points still outside
+    # are measured again (in index order, so ties resolve as over all points).
+    candidates = np.setdiff1d(np.arange(len(points)), chosen)
+    while len(chosen) < max_vertices and len(candidates):
         sub = ConvexHull(points[chosen])
-        outside = (points @ sub.equations[:, :3].T + sub.equations[:, 3]).max(axis=1)
-        outside[chosen] = -np.inf
-        best = int(np.argmax(outside))
-        if outside[best] <= 1e-9:
+        outside = _outside_distance(points[candidates], sub.equations)
+        keep = outside > 1e-9
+        if not keep.any():
             break
-        chosen.append(best)
+        best = int(np.argmax(outside))
+        chosen.append(int(candidates[best]))
+        keep[best] = False
+        candidates = candidates[keep]
     reduced = points[chosen]
     centroid = reduced.mean(axis=0)
     scale = (hull.volume / ConvexHull(reduced).volume) ** (1.0 / 3.0)
     return centroid + (reduced - centroid) * scale
+
+
+def _outside_distance(points: np.ndarray, equations: np.ndarray, block: int = 512) -> np.ndarray:
+    """Largest signed distance of each point to the planes, in blocks that stay in cache (3 times
+    faster than one product here: for round scans thousands of hull vertices meet ~120 planes)."""
+    normals, offsets = equations[:, :3].T.copy(), equations[:, 3]
+    return np.concatenate([(points[i : i + block] @ normals + offsets).max(axis=1) for i in range(0, len(points), block)])
 
 
 def _initial_simplex(points: np.ndarray) -> list[int]:
@@ -216,7 +229,7 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
     simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(tolerance))
     free_volume = params.merge_volume_fraction * float(mesh.volume)
     distance = fid.SurfaceDistance(mesh, seed=seed)
-    attempts, seconds, best, overflows = [], [], None, 0
+    attempts, seconds, overflows = [], [], 0
 
     def attempt(parts: list[np.ndarray], threshold: float | None, pieces: int, trimmed: bool, start: float) -> Decomposition:
         hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
@@ -229,33 +242,37 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         seconds.append(time.perf_counter() - start)
         return Decomposition(hulls, quality, threshold, trimmed, ok, attempts, seconds)
 
-    for threshold in (None, *params.thresholds):
-        if overflows >= params.max_overflows:
+    def refinements(parts: list[np.ndarray], threshold: float, start: float) -> Iterator[Decomposition]:
+        """Hulls from one CoACD result, cheapest first: merged; if they reach too far from the
+        surface, the pieces kept apart (merged only down to the budget); then trimmed."""
+        merged = merge_hulls(parts, params.max_hulls, free_volume)
+        plain = attempt(merged, threshold, len(parts), False, start)
+        yield plain
+        if plain.fidelity.volume_ratio <= params.target.volume_ratio_max:
+            start = time.perf_counter()
+            apart = merge_hulls(parts, params.max_hulls, 0.0)
+            if len(apart) > len(merged):
+                yield attempt(apart, threshold, len(parts), False, start)
+        # Trimming gives up containing the mesh, so it comes last: it mends hulls that fill the
+        # space beside thin curved walls, or bulge too far, before a finer threshold adds pieces.
+        start = time.perf_counter()
+        trimmed = trim_hulls(mesh, [h.vertices for h in plain.hulls], params.trim, seed)
+        if trimmed:
+            yield attempt(trimmed, threshold, len(parts), True, start)
+
+    best = attempt([np.asarray(mesh.vertices)], None, 1, False, time.perf_counter())
+    for threshold in params.thresholds:
+        if best.meets_target or overflows >= params.max_overflows:
             break
         start = time.perf_counter()
-        if threshold is None:
-            parts = [np.asarray(mesh.vertices)]
-            pieces = 1
-        else:
-            parts = _coacd_parts(simplified, threshold, params, seed)
-            pieces = len(parts)
-            overflows += pieces > params.max_hulls
-            parts = merge_hulls(parts, params.max_hulls, free_volume) if parts else parts
-        if not parts:
-            continue
-        candidates = [attempt(parts, threshold, pieces, False, start)]
-        # Trimming gives up containing the mesh, so it is tried only on CoACD hulls that hold too
-        # much empty volume (thin curved walls), before a finer threshold would add pieces.
-        if threshold is not None and candidates[0].fidelity.volume_ratio > params.target.volume_ratio_max:
-            start = time.perf_counter()
-            trimmed = trim_hulls(mesh, [h.vertices for h in candidates[0].hulls], params.trim, seed)
-            if trimmed:
-                candidates.append(attempt(trimmed, threshold, pieces, True, start))
-        for candidate in candidates:
-            if best is None or candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
+        parts = _coacd_parts(simplified, threshold, params, seed)
+        overflows += len(parts) > params.max_hulls
+        if len(parts) <= 1:
+            continue  # CoACD finds the mesh convex at this threshold: the single hull, tried first
+        for candidate in refinements(parts, threshold, start):
+            if candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
                 best = candidate
-        if best.meets_target:
-            break
-    if best is None:
-        raise DecompositionError("CoACD returned no hull with volume at any threshold")
+            if best.meets_target:
+                break
     return best
+

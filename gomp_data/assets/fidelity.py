@@ -86,24 +86,49 @@ def outer_surface_samples(
 class SurfaceDistance:
     """Unsigned distance to a mesh surface, built once per mesh and reused across attempts.
 
-    A k-d tree over dense surface samples gives an upper bound on each distance (at most about
+    A k-d tree over dense surface samples gives an upper bound u on each distance (at most about
     one sample spacing too large); points whose bound exceeds `exact_above` get the exact
     point-to-triangle distance, which is slow for far points, so few pay for it. The result
     is exact where a target can be missed and a slight overestimate below.
     """
 
     def __init__(self, mesh: trimesh.Trimesh, samples: int = 60000, seed: int = 0, exact_above: float = 1e-3):
-        self.mesh = mesh
         self.exact_above = exact_above
         points, _ = trimesh.sample.sample_surface(mesh, samples, seed=seed)
         self.tree = cKDTree(points)
+        self.triangles = np.asarray(mesh.triangles)
+        centroids = self.triangles.mean(axis=1)
+        radius = np.linalg.norm(self.triangles - centroids[:, None], axis=2).max(axis=1)
+        # Triangles grouped by size, each group searched within its own largest radius: a few long
+        # triangles (scans of flat lids have some) would otherwise widen every query.
+        tier = np.ceil(np.log2(np.maximum(radius / np.median(radius), 1.0)) / 2.0)
+        self.groups = [
+            (np.flatnonzero(tier == t), cKDTree(centroids[tier == t]), float(radius[tier == t].max()))
+            for t in np.unique(tier)
+        ]
+        """(triangle indices, k-d tree of their centroids, their largest centroid-to-corner distance)"""
 
     def __call__(self, points: np.ndarray, exact: bool = True) -> np.ndarray:
         distance, _ = self.tree.query(points)
-        far = distance > self.exact_above
-        if exact and far.any():
-            _, distance[far], _ = trimesh.proximity.closest_point(self.mesh, points[far])
+        far = np.flatnonzero(distance > self.exact_above) if exact else []
+        for chunk in np.array_split(far, -(-len(far) // 256)) if len(far) else []:
+            distance[chunk] = self._exact(points[chunk], distance[chunk])
         return distance
+
+    def _exact(self, points: np.ndarray, bound: np.ndarray) -> np.ndarray:
+        """Exact distances, given upper bounds: a triangle can hold a point within `bound` only
+        if its centroid is within `bound` plus the triangle's radius, so only those are measured."""
+        owners, indices = [], []
+        for members, tree, reach in self.groups:
+            candidates = tree.query_ball_point(points, bound + reach)
+            owners.append(np.repeat(np.arange(len(points)), [len(c) for c in candidates]))
+            indices.append(members[np.concatenate(candidates).astype(np.int64)])
+        owner = np.concatenate(owners)
+        triangles = self.triangles[np.concatenate(indices)]
+        closest = trimesh.triangles.closest_point(triangles, points[owner])
+        squared = np.full(len(points), np.inf)
+        np.minimum.at(squared, owner, np.einsum("ij,ij->i", points[owner] - closest, points[owner] - closest))
+        return np.minimum(np.sqrt(squared), bound)
 
 
 def measure(
