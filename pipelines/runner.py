@@ -180,8 +180,31 @@ def _run_stage(spec: ObjectSpec, name: str, config: BuildConfig, key: str, seed:
     return outcome
 
 
-def run_object(spec: ObjectSpec, config: BuildConfig) -> ObjectOutcome:
-    """Run (or reuse) every configured stage for one object; never raises for a bad object."""
+def _reusable(spec: ObjectSpec, config: BuildConfig, name: str, keys: dict) -> tuple[str, int, dict | None]:
+    """A stage's cache key and seed, and its record when that record can stand for running it."""
+    stage = STAGES[name]
+    upstream = {dep: keys[dep] for dep in (stage.requires or ("source",))}
+    seed = derive_seed(config.seed, spec.object_id, name)
+    key = cache_key(stage, config.params.get(name, {}), seed, upstream)
+    record = read_record(record_path(config.out, spec.object_id, name))
+    folder = object_dir(config.out, spec.object_id) / name
+    reuse = (
+        record is not None
+        and record.get("cache_key") == key
+        and (
+            (record["outcome"] == "ok" and _artifacts_intact(folder, record.get("files", {})))
+            or record["outcome"] == "rejected"
+            or (record["outcome"] == "failed" and not config.retry_failed)
+        )
+    )
+    return key, seed, record if reuse else None
+
+
+def run_object(spec: ObjectSpec, config: BuildConfig, cached_only: bool = False) -> ObjectOutcome | None:
+    """Run (or reuse) every configured stage for one object; never raises for a bad object.
+
+    With `cached_only`, return None instead of running a stage: the driver asks this first, so
+    that a rerun with nothing changed settles every object from its records and starts no worker."""
     outcomes: list[StageOutcome] = []
     keys = {"source": source_key(spec)}
     for name in config.stages:
@@ -190,23 +213,12 @@ def run_object(spec: ObjectSpec, config: BuildConfig) -> ObjectOutcome:
             outcomes.append(StageOutcome(name, "blocked", error={"type": "Blocked", "message": "a required stage did not succeed"}))
             keys[name] = None
             continue
-        upstream = {dep: keys[dep] for dep in (stage.requires or ("source",))}
-        seed = derive_seed(config.seed, spec.object_id, name)
-        key = cache_key(stage, config.params.get(name, {}), seed, upstream)
-        record = read_record(record_path(config.out, spec.object_id, name))
-        folder = object_dir(config.out, spec.object_id) / name
-        reuse = (
-            record is not None
-            and record.get("cache_key") == key
-            and (
-                (record["outcome"] == "ok" and _artifacts_intact(folder, record.get("files", {})))
-                or record["outcome"] == "rejected"
-                or (record["outcome"] == "failed" and not config.retry_failed)
-            )
-        )
-        if reuse:
+        key, seed, record = _reusable(spec, config, name, keys)
+        if record is not None:
             status = "cached" if record["outcome"] == "ok" else record["outcome"]
             outcome = StageOutcome(name, status, 0.0, error=record.get("error"), summary=record.get("summary", {}))
+        elif cached_only:
+            return None
         else:
             inputs = {dep: object_dir(config.out, spec.object_id) / dep for dep in stage.requires}
             outcome = _run_stage(spec, name, config, key, seed, inputs)
@@ -273,7 +285,16 @@ def build(
                     outcomes.append(failed)
                     emit("object", outcome=failed)
 
-        for outcome in executor.map_unordered(run_object, specs(), config):
+        def to_run():
+            for spec in specs():
+                cached = run_object(spec, config, cached_only=True)
+                if cached is None:
+                    yield spec
+                else:
+                    outcomes.append(cached)
+                    emit("object", outcome=cached)
+
+        for outcome in executor.map_unordered(run_object, to_run(), config):
             outcomes.append(outcome)
             emit("object", outcome=outcome)
         outcomes.sort(key=lambda o: o.object_id)

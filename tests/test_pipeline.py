@@ -39,11 +39,20 @@ def mesh_folder(tmp_path) -> Path:
     return folder
 
 
-def run_build(folder: Path, out: Path, workers: int = 2, **params_update):
+def run_build(folder: Path, out: Path, workers: int = 2, executor=None, **params_update):
     params = default_params()
     params["assets"].update(params_update)
     config = BuildConfig(out=out, stages=resolve_stages(["assets"]), params=params, seed=7)
-    return build(open_source(str(folder)), config, LocalExecutor(workers))
+    return build(open_source(str(folder)), config, executor or LocalExecutor(workers))
+
+
+class NoWorkers:
+    """The executor of a rerun that must settle every object from its records alone."""
+
+    def map_unordered(self, fn, items, *args):
+        for item in items:
+            raise AssertionError(f"{item.object_id} was sent to a worker")
+        yield from ()
 
 
 def snapshot(out: Path) -> dict[str, bytes]:
@@ -65,8 +74,9 @@ def test_bad_objects_fail_alone_and_reruns_are_cached(mesh_folder, tmp_path):
     assert record["outcome"] == "failed" and record["error"]["message"]
     built = snapshot(out)
 
-    second = run_build(mesh_folder, out)
+    second = run_build(mesh_folder, out, executor=NoWorkers())
     assert [s.status for o in second if o.ok for s in o.stages] == ["cached"] * 3
+    assert {o.object_id for o in second if not o.ok} == {"empty", "garbage"}  # failures stand, not retried
     assert snapshot(out) == built
 
     changed = {o.object_id: o for o in run_build(mesh_folder, out, density=900.0)}
