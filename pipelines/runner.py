@@ -204,7 +204,8 @@ def run_object(spec: ObjectSpec, config: BuildConfig, cached_only: bool = False)
     """Run (or reuse) every configured stage for one object; never raises for a bad object.
 
     With `cached_only`, return None instead of running a stage: the driver asks this first, so
-    that a rerun with nothing changed settles every object from its records and starts no worker."""
+    that a rerun with nothing changed settles every object from its records and gives the executor
+    no work (a local pool then starts no process; Ray is still started)."""
     outcomes: list[StageOutcome] = []
     keys = {"source": source_key(spec)}
     for name in config.stages:

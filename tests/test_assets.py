@@ -18,6 +18,7 @@ from gomp_data.assets.repair import load_mesh, manifold_to_trimesh, repair, trim
 from gomp_data.assets.trim import TrimParams, best_slab, sample_in_hull, trim_hull, trim_hulls
 from gomp_data.datasets import primitives
 from gomp_data.errors import MeshError
+from gomp_data.pipelines.stage import derive_seed
 
 
 def write(tmp_path, name, data: bytes):
@@ -116,20 +117,30 @@ def test_fidelity_of_an_exact_and_a_bloated_decomposition():
     assert not bloated.meets(FidelityTarget())
 
 
-def test_surface_distance_is_exact_where_it_matters_and_never_low():
-    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+@pytest.mark.parametrize(
+    "mesh",
+    [
+        trimesh.creation.icosphere(subdivisions=3, radius=0.05),
+        # long thin cap triangles beside the sides' shorter ones
+        trimesh.creation.cylinder(radius=0.04, height=0.1, sections=64),
+    ],
+    ids=["sphere", "cylinder"],
+)
+def test_surface_distance_is_exact_where_it_matters_and_never_low(mesh):
     rng = np.random.default_rng(1)
-    points = sphere.sample(1000, seed=2) * rng.uniform(0.7, 1.3, size=(1000, 1))
+    points = mesh.sample(1000, seed=2) * rng.uniform(0.7, 1.3, size=(1000, 1))
     # Brute force over every triangle (trimesh.proximity.closest_point misses the nearest
-    # triangle by about 1e-6 m for a few of these points).
-    pairs = np.repeat(points, len(sphere.faces), axis=0)
-    closest = trimesh.triangles.closest_point(np.tile(sphere.triangles, (len(points), 1, 1)), pairs)
+    # triangle by about 1e-6 m for a few of the sphere's points).
+    pairs = np.repeat(points, len(mesh.faces), axis=0)
+    closest = trimesh.triangles.closest_point(np.tile(mesh.triangles, (len(points), 1, 1)), pairs)
     exact = np.linalg.norm(pairs - closest, axis=1).reshape(len(points), -1).min(axis=1)
-    fast = SurfaceDistance(sphere)(points)
+    distance = SurfaceDistance(mesh)
+    fast = distance(points)
     assert (fast >= exact - 1e-12).all()
     far = exact > 1e-3
     np.testing.assert_allclose(fast[far], exact[far], rtol=1e-9)
     assert (fast[~far] <= 1e-3 + 1e-12).all()
+    assert len(distance.groups) >= 2  # so the search across size groups is what is checked
 
 
 def test_points_sampled_in_a_hull_are_uniform():
@@ -189,6 +200,19 @@ def test_plain_hulls_that_meet_the_target_are_kept():
     result = decompose(bookend, seed=0)
     assert result.meets_target and not result.trimmed
     assert [(a["threshold"], a["hulls"]) for a in result.attempts] == [(None, 1), (0.1, 2)]
+
+
+def test_pieces_are_kept_apart_when_merged_hulls_reach_too_far(ycb_mesh):
+    """019_pitcher_base at CoACD 0.1 (the build's seed): the merged hulls reach 6.8 mm from its
+    surface at the 95th percentile, its 21 pieces kept apart 4.0 mm, so no finer threshold runs."""
+    mesh, _ = repair(load_mesh(ycb_mesh("019_pitcher_base")))
+    mesh.apply_translation(-mesh.center_mass)
+    result = decompose(mesh, seed=derive_seed(0, "019_pitcher_base", "assets"))
+    assert result.apart and not result.trimmed and result.meets_target and result.threshold == 0.1
+    merged = result.attempts[1]
+    assert (merged["threshold"], merged["apart"], merged["meets_target"]) == (0.1, False, False)
+    assert merged["volume_ratio"] <= 1.25 and merged["surface_p95"] > 0.005  # it missed on distance alone
+    assert merged["hulls"] < len(result.hulls) <= 64
 
 
 @pytest.fixture(scope="module")

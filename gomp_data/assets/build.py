@@ -119,6 +119,7 @@ def build_assets(
         "decomposition": {
             "threshold": decomposition.threshold,
             "trimmed": decomposition.trimmed,
+            "apart": decomposition.apart,
             "attempts": decomposition.attempts,
         },
         "repair": {

@@ -83,9 +83,11 @@ class Decomposition:
     """CoACD concavity threshold of the kept result; None when it is the single convex hull."""
     trimmed: bool
     """Whether the kept hulls were cut down to the mesh's walls (`trim`); then they no longer contain it."""
+    apart: bool
+    """Whether the kept hulls are CoACD's pieces merged only down to the budget, not for fewer hulls."""
     meets_target: bool
     attempts: list[dict]
-    """Per attempt (a threshold, plain or trimmed): hull count and fidelity (deterministic, goes into meta.json)."""
+    """Per attempt (a threshold; merged, apart or trimmed): hull count and fidelity (deterministic, goes into meta.json)."""
     seconds: list[float]
     """Wall time per attempt (not deterministic, so kept apart from `attempts`)."""
 
@@ -188,7 +190,9 @@ def _outside_distance(points: np.ndarray, equations: np.ndarray, block: int = 51
     """Largest signed distance of each point to the planes, in blocks that stay in cache (3 times
     faster than one product here: for round scans thousands of hull vertices meet ~120 planes)."""
     normals, offsets = equations[:, :3].T.copy(), equations[:, 3]
-    return np.concatenate([(points[i : i + block] @ normals + offsets).max(axis=1) for i in range(0, len(points), block)])
+    # Equal blocks, never one of a single row (a matrix-vector product, which rounds differently).
+    blocks = np.array_split(points, max(1, len(points) // block))
+    return np.concatenate([(b @ normals + offsets).max(axis=1) for b in blocks])
 
 
 def _initial_simplex(points: np.ndarray) -> list[int]:
@@ -231,36 +235,40 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
     distance = fid.SurfaceDistance(mesh, seed=seed)
     attempts, seconds, overflows = [], [], 0
 
-    def attempt(parts: list[np.ndarray], threshold: float | None, pieces: int, trimmed: bool, start: float) -> Decomposition:
+    def attempt(parts: list[np.ndarray], threshold: float | None, pieces: int, how: str, start: float) -> Decomposition:
+        """Measure one set of hulls; `how` is "merged", "apart" or "trimmed" (the single hull counts as merged)."""
         hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
         quality = fid.measure(mesh, hulls, seed=seed, distance=distance, target=params.target)
         ok = quality.meets(params.target)
+        trimmed, apart = how == "trimmed", how == "apart"
         attempts.append(
-            {"threshold": threshold, "pieces": pieces, "hulls": len(hulls), "trimmed": trimmed, "meets_target": ok}
-            | quality.to_dict()
+            {"threshold": threshold, "pieces": pieces, "hulls": len(hulls), "trimmed": trimmed, "apart": apart,
+             "meets_target": ok} | quality.to_dict()
         )
         seconds.append(time.perf_counter() - start)
-        return Decomposition(hulls, quality, threshold, trimmed, ok, attempts, seconds)
+        return Decomposition(hulls, quality, threshold, trimmed, apart, ok, attempts, seconds)
 
     def refinements(parts: list[np.ndarray], threshold: float, start: float) -> Iterator[Decomposition]:
-        """Hulls from one CoACD result, cheapest first: merged; if they reach too far from the
-        surface, the pieces kept apart (merged only down to the budget); then trimmed."""
+        """Hulls from one CoACD result, cheapest first: merged; if they miss only on distance, the
+        pieces kept apart (merged only where that adds no volume, or down to the budget); then
+        trimmed. The caller stops at the first that meets the target."""
         merged = merge_hulls(parts, params.max_hulls, free_volume)
-        plain = attempt(merged, threshold, len(parts), False, start)
+        plain = attempt(merged, threshold, len(parts), "merged", start)
         yield plain
-        if plain.fidelity.volume_ratio <= params.target.volume_ratio_max:
+        target = params.target
+        if not plain.meets_target and target.volume_ratio_min <= plain.fidelity.volume_ratio <= target.volume_ratio_max:
             start = time.perf_counter()
             apart = merge_hulls(parts, params.max_hulls, 0.0)
             if len(apart) > len(merged):
-                yield attempt(apart, threshold, len(parts), False, start)
+                yield attempt(apart, threshold, len(parts), "apart", start)
         # Trimming gives up containing the mesh, so it comes last: it mends hulls that fill the
         # space beside thin curved walls, or bulge too far, before a finer threshold adds pieces.
         start = time.perf_counter()
         trimmed = trim_hulls(mesh, [h.vertices for h in plain.hulls], params.trim, seed)
         if trimmed:
-            yield attempt(trimmed, threshold, len(parts), True, start)
+            yield attempt(trimmed, threshold, len(parts), "trimmed", start)
 
-    best = attempt([np.asarray(mesh.vertices)], None, 1, False, time.perf_counter())
+    best = attempt([np.asarray(mesh.vertices)], None, 1, "merged", time.perf_counter())
     for threshold in params.thresholds:
         if best.meets_target or overflows >= params.max_overflows:
             break
@@ -268,9 +276,9 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         parts = _coacd_parts(simplified, threshold, params, seed)
         overflows += len(parts) > params.max_hulls
         if len(parts) <= 1:
-            continue  # CoACD finds the mesh convex at this threshold: the single hull, tried first
+            continue  # one piece is the single hull, tried first (none: every piece was flat)
         for candidate in refinements(parts, threshold, start):
-            if candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
+            if candidate.meets_target or candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
                 best = candidate
             if best.meets_target:
                 break

@@ -101,7 +101,7 @@ class SurfaceDistance:
         radius = np.linalg.norm(self.triangles - centroids[:, None], axis=2).max(axis=1)
         # Triangles grouped by size, each group searched within its own largest radius: a few long
         # triangles (scans of flat lids have some) would otherwise widen every query.
-        tier = np.ceil(np.log2(np.maximum(radius / np.median(radius), 1.0)) / 2.0)
+        tier = np.ceil(np.log2(np.maximum(radius / max(float(np.median(radius)), 1e-12), 1.0)) / 2.0)
         self.groups = [
             (np.flatnonzero(tier == t), cKDTree(centroids[tier == t]), float(radius[tier == t].max()))
             for t in np.unique(tier)
