@@ -39,11 +39,27 @@ def mesh_folder(tmp_path) -> Path:
     return folder
 
 
-def run_build(folder: Path, out: Path, workers: int = 2, executor=None, **params_update):
+def run_build(folder: Path, out: Path, workers: int = 2, executor=None, retry_failed: bool = False, **params_update):
     params = default_params()
     params["assets"].update(params_update)
-    config = BuildConfig(out=out, stages=resolve_stages(["assets"]), params=params, seed=7)
+    config = BuildConfig(out=out, stages=resolve_stages(["assets"]), params=params, seed=7, retry_failed=retry_failed)
     return build(open_source(str(folder)), config, executor or LocalExecutor(workers))
+
+
+class Sent(LocalExecutor):
+    """The local pool, noting which objects reach it."""
+
+    def __init__(self) -> None:
+        super().__init__(1)
+        self.ids: list[str] = []
+
+    def map_unordered(self, fn, items, *args):
+        def noted():
+            for item in items:
+                self.ids.append(item.object_id)
+                yield item
+
+        yield from super().map_unordered(fn, noted(), *args)
 
 
 class NoWorkers:
@@ -77,6 +93,11 @@ def test_bad_objects_fail_alone_and_reruns_are_cached(mesh_folder, tmp_path):
     second = run_build(mesh_folder, out, executor=NoWorkers())
     assert [s.status for o in second if o.ok for s in o.stages] == ["cached"] * 3
     assert {o.object_id for o in second if not o.ok} == {"empty", "garbage"}  # failures stand, not retried
+    assert snapshot(out) == built
+
+    retried = Sent()
+    run_build(mesh_folder, out, executor=retried, retry_failed=True)
+    assert sorted(retried.ids) == ["empty", "garbage"]  # only the failed objects are run again
     assert snapshot(out) == built
 
     changed = {o.object_id: o for o in run_build(mesh_folder, out, density=900.0)}

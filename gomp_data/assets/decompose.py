@@ -263,6 +263,9 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
                 yield attempt(apart, threshold, len(parts), "apart", start)
         # Trimming gives up containing the mesh, so it comes last: it mends hulls that fill the
         # space beside thin curved walls, or bulge too far, before a finer threshold adds pieces.
+        # It only removes volume, so it cannot mend hulls that already hold too little.
+        if plain.fidelity.volume_ratio < target.volume_ratio_min:
+            return
         start = time.perf_counter()
         trimmed = trim_hulls(mesh, [h.vertices for h in plain.hulls], params.trim, seed)
         if trimmed:
@@ -283,4 +286,3 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
             if best.meets_target:
                 break
     return best
-

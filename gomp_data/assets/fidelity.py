@@ -110,9 +110,11 @@ class SurfaceDistance:
 
     def __call__(self, points: np.ndarray, exact: bool = True) -> np.ndarray:
         distance, _ = self.tree.query(points)
-        far = np.flatnonzero(distance > self.exact_above) if exact else []
-        for chunk in np.array_split(far, -(-len(far) // 256)) if len(far) else []:
-            distance[chunk] = self._exact(points[chunk], distance[chunk])
+        if exact:
+            far = np.flatnonzero(distance > self.exact_above)
+            for start in range(0, len(far), 256):  # 256 points at a time bound the candidate pairs
+                chunk = far[start : start + 256]
+                distance[chunk] = self._exact(points[chunk], distance[chunk])
         return distance
 
     def _exact(self, points: np.ndarray, bound: np.ndarray) -> np.ndarray:
