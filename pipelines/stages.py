@@ -57,7 +57,7 @@ def _run_shards(ctx: StageContext) -> dict:
     return {"grasps": len(record["grasp_success"]), "references": len(record["ref_T_world_obj"])}
 
 
-ASSETS = Stage(name="assets", version=4, requires=(), run=_run_assets)
+ASSETS = Stage(name="assets", version=5, requires=(), run=_run_assets)
 GRASPS = Stage(name="grasps", version=2, requires=("assets",), run=_run_grasps)
 REFERENCES = Stage(name="references", version=2, requires=("assets", "grasps"), run=_run_references)
 SHARDS = Stage(name="shards", version=2, requires=("assets", "grasps", "references"), run=_run_shards)

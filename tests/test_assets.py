@@ -12,7 +12,7 @@ from pxr import Usd, UsdPhysics
 from scipy.spatial import ConvexHull
 
 from gomp_data.assets.build import AssetParams, build_assets
-from gomp_data.assets.decompose import decompose, limit_vertices, merge_hulls
+from gomp_data.assets.decompose import DecompositionParams, decompose, limit_vertices, merge_hulls
 from gomp_data.assets.fidelity import FidelityTarget, SurfaceDistance, measure, union_solid
 from gomp_data.assets.repair import load_mesh, manifold_to_trimesh, repair, trimesh_to_manifold
 from gomp_data.assets.trim import TrimParams, best_slab, sample_in_hull, trim_hull, trim_hulls
@@ -81,6 +81,21 @@ def test_triangle_soup_and_overlapping_parts_become_one_solid():
     mesh, _ = repair(soup)
     assert mesh.is_watertight
     assert mesh.volume == pytest.approx(2 * 0.1 * 0.04 * 0.04 - 0.04**3, rel=1e-5)
+
+
+def test_closed_slivers_are_dropped_and_inside_out_parts_turned():
+    """Closed parts go to manifold3d as they are, which would keep a tiny tetrahedron and take an
+    inside-out box as negative volume: the first is dropped, the second turned outwards."""
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    speck = trimesh.creation.box((0.002, 0.002, 0.002)).apply_translation([0.2, 0, 0])
+    speck = trimesh.convex.convex_hull(speck.vertices[[0, 1, 2, 4]])  # a tetrahedron: 4 faces
+    mesh, report = repair(trimesh.util.concatenate([box, speck]))
+    assert (report.dropped_components, report.dropped_faces) == (1, 4)
+    assert mesh.volume == pytest.approx(1e-3, rel=1e-5)
+    inside_out = box.copy().apply_translation([0.3, 0, 0])
+    inside_out.invert()
+    mesh, _ = repair(trimesh.util.concatenate([box, inside_out]))
+    assert mesh.is_watertight and mesh.volume == pytest.approx(2e-3, rel=1e-5)
 
 
 def test_ycb_slivers_are_dropped(ycb_mesh):
@@ -187,11 +202,11 @@ def test_a_thin_curved_wall_is_trimmed_to_the_fidelity_target():
     assert plain[0]["volume_ratio"] > 2.0
     assert result.trimmed and result.meets_target, result.attempts
     assert len(result.hulls) <= 64 and all(len(h.vertices) <= 64 for h in result.hulls)
-    assert result.fidelity.surface_p95 < 0.002
-    # Neither bound sees wall left outside every hull; here 0.69 of the bowl stays covered (0.82
-    # when the trimmed hulls came from CoACD at 0.05, before 0.1 was tried first).
+    assert result.fidelity.surface_p95 < 0.0025
+    # Neither bound sees wall left outside every hull; here 0.57 of the bowl stays covered, the
+    # price of trimming CoACD's coarsest result (0.69 from CoACD at 0.1, 0.82 at 0.05).
     solid = trimesh_to_manifold(bowl)
-    assert (union_solid([h.vertices for h in result.hulls]) ^ solid).volume() / solid.volume() > 0.6
+    assert (union_solid([h.vertices for h in result.hulls]) ^ solid).volume() / solid.volume() > 0.5
 
 
 def test_plain_hulls_that_meet_the_target_are_kept():
@@ -199,15 +214,30 @@ def test_plain_hulls_that_meet_the_target_are_kept():
     bookend = manifold_to_trimesh(primitives.bookend(width=0.14, depth=0.12, height=0.16, thickness=0.02))
     result = decompose(bookend, seed=0)
     assert result.meets_target and not result.trimmed
-    assert [(a["threshold"], a["hulls"]) for a in result.attempts] == [(None, 1), (0.1, 2)]
+    assert [(a["threshold"], a["hulls"]) for a in result.attempts] == [(None, 1), (0.15, 2)]
+    # The single hull holds far more than 1.25 times the bookend, so its surface was never measured.
+    single = result.attempts[0]
+    assert single["volume_ratio"] > 1.25 and single["surface_p95"] is None and single["samples"] == 0
+
+
+def test_the_single_hull_is_measured_when_coacd_finds_no_pieces():
+    """At a concavity threshold no bookend reaches, CoACD keeps it whole: the single hull, which
+    its volume alone had ruled out, is then measured after all and kept as the closest result."""
+    bookend = manifold_to_trimesh(primitives.bookend(width=0.14, depth=0.12, height=0.16, thickness=0.02))
+    result = decompose(bookend, DecompositionParams(thresholds=(0.9,)), seed=0)
+    assert len(result.hulls) == 1 and result.threshold is None and not result.meets_target
+    assert [a["samples"] > 0 for a in result.attempts] == [True]
+    assert result.attempts[0]["volume_ratio"] == pytest.approx(result.fidelity.volume_ratio)
+    assert result.fidelity.surface_p95 > 0.005
 
 
 def test_pieces_are_kept_apart_when_merged_hulls_reach_too_far(ycb_mesh):
     """019_pitcher_base at CoACD 0.1 (the build's seed): the merged hulls reach 6.8 mm from its
-    surface at the 95th percentile, its 21 pieces kept apart 4.0 mm, so no finer threshold runs."""
+    surface at the 95th percentile, its 21 pieces kept apart 4.0 mm, so no finer threshold runs.
+    (The build tries 0.15 first, where the pitcher's 8 pieces apart miss and trimmed meet it.)"""
     mesh, _ = repair(load_mesh(ycb_mesh("019_pitcher_base")))
     mesh.apply_translation(-mesh.center_mass)
-    result = decompose(mesh, seed=derive_seed(0, "019_pitcher_base", "assets"))
+    result = decompose(mesh, DecompositionParams(thresholds=(0.1, 0.05)), seed=derive_seed(0, "019_pitcher_base", "assets"))
     assert result.apart and not result.trimmed and result.meets_target and result.threshold == 0.1
     merged = result.attempts[1]
     assert (merged["threshold"], merged["apart"], merged["meets_target"]) == (0.1, False, False)

@@ -43,8 +43,11 @@ class AssetParams:
 
 
 def _export_obj(mesh: trimesh.Trimesh, path: Path) -> None:
-    data = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_color=False, include_texture=False)
-    atomic_write_bytes(path, data.encode("utf-8"))
+    """Positions (to 10 nm) and triangles only, formatted in one call: trimesh's exporter takes
+    twice as long on a 16k-face scan."""
+    text = ("v %.8f %.8f %.8f\n" * len(mesh.vertices)) % tuple(np.asarray(mesh.vertices).ravel())
+    text += ("f %d %d %d\n" * len(mesh.faces)) % tuple((np.asarray(mesh.faces) + 1).ravel())
+    atomic_write_bytes(path, text.encode("ascii"))
 
 
 def mass_properties(mesh: trimesh.Trimesh, mass: float | None, density: float) -> tuple[float, str, np.ndarray]:

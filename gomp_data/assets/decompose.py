@@ -5,9 +5,10 @@ dominate its run time on hollow objects (an O(n²) merge with a concavity evalua
 Instead, hulls are merged greedily by the empty volume a merge adds (cheap with qhull), and each
 hull is then reduced to the vertex budget by incremental farthest-point hull construction.
 The single convex hull is tried first (most scanned objects are nearly convex and CoACD would
-spend seconds confirming it); then concavity thresholds coarse to fine, until a CoACD result
-has overflowed the hull budget. Each CoACD run costs about as much per cut whatever the piece
-(BENCHMARKS.md), so one result is made to meet the target in cheaper ways before a finer
+spend seconds confirming it; its surface is measured only when its volume is within the target);
+then concavity thresholds coarse to fine, until a CoACD result has overflowed the hull budget.
+A CoACD run costs about the same per cut whatever the piece (BENCHMARKS.md), so the coarsest
+threshold comes first and one result is made to meet the target in cheaper ways before a finer
 threshold is run: its pieces merged, then kept apart, then trimmed to the mesh's walls (`trim`).
 The first result that meets the fidelity target wins, otherwise the closest one is kept and
 reported as missing it.
@@ -36,7 +37,7 @@ coacd.set_log_level("error")
 class DecompositionParams:
     """Defaults measured on the YCB set (BENCHMARKS.md): fast for solids, bounded for shells."""
 
-    thresholds: tuple[float, ...] = (0.1, 0.05, 0.03)
+    thresholds: tuple[float, ...] = (0.15, 0.1, 0.05, 0.03)
     max_overflows: int = 1
     """Stop refining once this many CoACD results exceeded the hull budget: a finer threshold
     then only adds pieces that the merge must fuse again (thin shells, BENCHMARKS.md)."""
@@ -248,6 +249,22 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         seconds.append(time.perf_counter() - start)
         return Decomposition(hulls, quality, threshold, trimmed, apart, ok, attempts, seconds)
 
+    def single_hull(start: float, screen: bool = True) -> Decomposition | None:
+        """The convex hull of the whole mesh, or None when its volume alone misses the target (then
+        it is recorded by volume only and kept only if CoACD finds no result of several pieces):
+        measuring its surface costs up to 0.4 s on scans with thousands of hull vertices."""
+        points = np.asarray(mesh.vertices)
+        volume_ratio = _volume(points) / float(mesh.volume)
+        # 1e-3 of margin: the measured union of the reduced hull rounds the qhull volume slightly.
+        if not screen or volume_ratio <= params.target.volume_ratio_max * (1.0 + 1e-3):
+            return attempt([points], None, 1, "merged", start)
+        attempts.append(
+            {"threshold": None, "pieces": 1, "hulls": 1, "trimmed": False, "apart": False, "meets_target": False,
+             "volume_ratio": volume_ratio, "surface_p95": None, "surface_max": None, "samples": 0}
+        )
+        seconds.append(time.perf_counter() - start)
+        return None
+
     def refinements(parts: list[np.ndarray], threshold: float, start: float) -> Iterator[Decomposition]:
         """Hulls from one CoACD result, cheapest first: merged; if they miss only on distance, the
         pieces kept apart (merged only where that adds no volume, or down to the budget); then
@@ -271,9 +288,9 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         if trimmed:
             yield attempt(trimmed, threshold, len(parts), "trimmed", start)
 
-    best = attempt([np.asarray(mesh.vertices)], None, 1, "merged", time.perf_counter())
+    best = single_hull(time.perf_counter())
     for threshold in params.thresholds:
-        if best.meets_target or overflows >= params.max_overflows:
+        if (best is not None and best.meets_target) or overflows >= params.max_overflows:
             break
         start = time.perf_counter()
         parts = _coacd_parts(simplified, threshold, params, seed)
@@ -281,8 +298,12 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         if len(parts) <= 1:
             continue  # one piece is the single hull, tried first (none: every piece was flat)
         for candidate in refinements(parts, threshold, start):
-            if candidate.meets_target or candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
+            if best is None or candidate.meets_target or candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
                 best = candidate
             if best.meets_target:
                 break
+    if best is None:  # no CoACD result of several pieces: the single hull after all
+        attempts.clear()
+        seconds.clear()
+        best = single_hull(time.perf_counter(), screen=False)
     return best

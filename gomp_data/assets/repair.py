@@ -85,6 +85,23 @@ def _clean(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return mesh
 
 
+def _closed_components(mesh: trimesh.Trimesh, sliver_faces: int, report: RepairReport) -> list[manifold3d.Manifold] | None:
+    """The parts of a mesh that manifold3d takes as it is (closed, consistently wound, every part
+    facing outwards), slivers dropped; None when it needs `_solid_components`. Most scans are such
+    meshes, and this skips trimesh's split and normal fixing (60 ms of a 16k-face scan)."""
+    try:
+        solid = trimesh_to_manifold(mesh)
+    except MeshError:
+        return None
+    parts = solid.decompose()
+    kept = [p for p in parts if p.num_tri() > sliver_faces]
+    if not kept or any(p.volume() <= 0 for p in kept):
+        return None
+    report.dropped_components += len(parts) - len(kept)
+    report.dropped_faces += sum(p.num_tri() for p in parts) - sum(p.num_tri() for p in kept)
+    return kept
+
+
 def _solid_components(mesh: trimesh.Trimesh, sliver_faces: int, report: RepairReport) -> list[trimesh.Trimesh]:
     """Watertight parts of the mesh with outward normals; slivers and unclosable shells dropped."""
     parts = []
@@ -127,8 +144,9 @@ def repair(mesh: trimesh.Trimesh, units: str = "auto", sliver_faces: int = 10) -
         report.warnings.append(warning)
     mesh = trimesh.Trimesh(mesh.vertices * report.units_scale, mesh.faces, process=False)
     mesh = _clean(mesh)
-    parts = _solid_components(mesh, sliver_faces, report)
-    solids = [trimesh_to_manifold(p) for p in parts]
+    solids = _closed_components(mesh, sliver_faces, report)
+    if solids is None:
+        solids = [trimesh_to_manifold(p) for p in _solid_components(mesh, sliver_faces, report)]
     union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
     result = manifold_to_trimesh(union)
     if result.volume <= 0 or len(result.faces) == 0:
