@@ -83,19 +83,18 @@ def test_triangle_soup_and_overlapping_parts_become_one_solid():
     assert mesh.volume == pytest.approx(2 * 0.1 * 0.04 * 0.04 - 0.04**3, rel=1e-5)
 
 
-def test_closed_slivers_are_dropped_and_inside_out_parts_turned():
-    """Closed parts go to manifold3d as they are, which would keep a tiny tetrahedron and take an
-    inside-out box as negative volume: the first is dropped, the second turned outwards."""
+def test_closed_slivers_are_dropped_and_open_meshes_still_mended():
+    """Closed meshes go to manifold3d as they are, which would keep a tiny closed tetrahedron: it
+    is dropped as a sliver. A box missing a triangle is refused there and mended on trimesh's path."""
     box = trimesh.creation.box((0.1, 0.1, 0.1))
     speck = trimesh.creation.box((0.002, 0.002, 0.002)).apply_translation([0.2, 0, 0])
     speck = trimesh.convex.convex_hull(speck.vertices[[0, 1, 2, 4]])  # a tetrahedron: 4 faces
     mesh, report = repair(trimesh.util.concatenate([box, speck]))
-    assert (report.dropped_components, report.dropped_faces) == (1, 4)
+    assert (report.dropped_components, report.dropped_faces, report.filled_holes) == (1, 4, False)
     assert mesh.volume == pytest.approx(1e-3, rel=1e-5)
-    inside_out = box.copy().apply_translation([0.3, 0, 0])
-    inside_out.invert()
-    mesh, _ = repair(trimesh.util.concatenate([box, inside_out]))
-    assert mesh.is_watertight and mesh.volume == pytest.approx(2e-3, rel=1e-5)
+    holed = trimesh.Trimesh(box.vertices, box.faces[1:])
+    mesh, report = repair(holed)
+    assert mesh.is_watertight and mesh.volume == pytest.approx(1e-3, rel=1e-5)
 
 
 def test_ycb_slivers_are_dropped(ycb_mesh):

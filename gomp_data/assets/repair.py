@@ -95,7 +95,7 @@ def _closed_components(mesh: trimesh.Trimesh, sliver_faces: int, report: RepairR
         return None
     parts = solid.decompose()
     kept = [p for p in parts if p.num_tri() > sliver_faces]
-    if not kept or any(p.volume() <= 0 for p in kept):
+    if not kept or any(p.volume() <= 0 for p in kept):  # e.g. a closed flat sheet: named there
         return None
     report.dropped_components += len(parts) - len(kept)
     report.dropped_faces += sum(p.num_tri() for p in parts) - sum(p.num_tri() for p in kept)
