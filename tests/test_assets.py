@@ -83,17 +83,28 @@ def test_triangle_soup_and_overlapping_parts_become_one_solid():
     assert mesh.volume == pytest.approx(2 * 0.1 * 0.04 * 0.04 - 0.04**3, rel=1e-5)
 
 
-def test_closed_slivers_are_dropped_and_open_meshes_still_mended():
+def test_closed_slivers_are_dropped_and_open_meshes_still_mended(monkeypatch):
     """Closed meshes go to manifold3d as they are, which would keep a tiny closed tetrahedron: it
     is dropped as a sliver. A box missing a triangle is refused there and mended on trimesh's path."""
+    from gomp_data.assets import repair as repair_module
+
+    trimesh_path, calls = repair_module._solid_components, []
+
+    def counted(*args):
+        calls.append(args)
+        return trimesh_path(*args)
+
+    monkeypatch.setattr(repair_module, "_solid_components", counted)
     box = trimesh.creation.box((0.1, 0.1, 0.1))
     speck = trimesh.creation.box((0.002, 0.002, 0.002)).apply_translation([0.2, 0, 0])
     speck = trimesh.convex.convex_hull(speck.vertices[[0, 1, 2, 4]])  # a tetrahedron: 4 faces
     mesh, report = repair(trimesh.util.concatenate([box, speck]))
+    assert not calls  # manifold3d's path
     assert (report.dropped_components, report.dropped_faces, report.filled_holes) == (1, 4, False)
     assert mesh.volume == pytest.approx(1e-3, rel=1e-5)
     holed = trimesh.Trimesh(box.vertices, box.faces[1:])
     mesh, report = repair(holed)
+    assert len(calls) == 1  # trimesh's path
     assert mesh.is_watertight and mesh.volume == pytest.approx(1e-3, rel=1e-5)
 
 
@@ -226,20 +237,20 @@ def test_the_single_hull_is_measured_when_coacd_finds_no_pieces():
     result = decompose(bookend, DecompositionParams(thresholds=(0.9,)), seed=0)
     assert len(result.hulls) == 1 and result.threshold is None and not result.meets_target
     assert [a["samples"] > 0 for a in result.attempts] == [True]
-    assert result.attempts[0]["volume_ratio"] == pytest.approx(result.fidelity.volume_ratio)
-    assert result.fidelity.surface_p95 > 0.005
+    # The screen's qhull volume is the one the measured union has.
+    assert ConvexHull(bookend.vertices).volume / bookend.volume == pytest.approx(result.fidelity.volume_ratio, rel=1e-4)
+    assert result.fidelity.volume_ratio > 1.25 and result.fidelity.surface_p95 > 0.005
 
 
 def test_pieces_are_kept_apart_when_merged_hulls_reach_too_far(ycb_mesh):
-    """019_pitcher_base at CoACD 0.1 (the build's seed): the merged hulls reach 6.8 mm from its
-    surface at the 95th percentile, its 21 pieces kept apart 4.0 mm, so no finer threshold runs.
-    (The build tries 0.15 first, where the pitcher's 8 pieces apart miss and trimmed meet it.)"""
-    mesh, _ = repair(load_mesh(ycb_mesh("019_pitcher_base")))
+    """070-a_colored_wood_blocks at CoACD 0.15 (the build's seed): its 24 pieces merged to 6 hulls
+    reach 5.1 mm from its surface at the 95th percentile, kept apart 3.7 mm, so no finer threshold runs."""
+    mesh, _ = repair(load_mesh(ycb_mesh("070-a_colored_wood_blocks")))
     mesh.apply_translation(-mesh.center_mass)
-    result = decompose(mesh, DecompositionParams(thresholds=(0.1, 0.05)), seed=derive_seed(0, "019_pitcher_base", "assets"))
-    assert result.apart and not result.trimmed and result.meets_target and result.threshold == 0.1
+    result = decompose(mesh, seed=derive_seed(0, "070-a_colored_wood_blocks", "assets"))
+    assert result.apart and not result.trimmed and result.meets_target and result.threshold == 0.15
     merged = result.attempts[1]
-    assert (merged["threshold"], merged["apart"], merged["meets_target"]) == (0.1, False, False)
+    assert (merged["threshold"], merged["apart"], merged["meets_target"]) == (0.15, False, False)
     assert merged["volume_ratio"] <= 1.25 and merged["surface_p95"] > 0.005  # it missed on distance alone
     assert merged["hulls"] < len(result.hulls) <= 64
 

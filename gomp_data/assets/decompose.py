@@ -88,7 +88,8 @@ class Decomposition:
     """Whether the kept hulls are CoACD's pieces merged only down to the budget, not for fewer hulls."""
     meets_target: bool
     attempts: list[dict]
-    """Per attempt (a threshold; merged, apart or trimmed): hull count and fidelity (deterministic, goes into meta.json)."""
+    """Per attempt (a threshold; merged, apart or trimmed): hull count and fidelity (deterministic, goes into meta.json).
+    A single hull screened out by its volume has only `volume_ratio` (from qhull), `surface_*` None and `samples` 0."""
     seconds: list[float]
     """Wall time per attempt (not deterministic, so kept apart from `attempts`)."""
 
@@ -250,9 +251,9 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         return Decomposition(hulls, quality, threshold, trimmed, apart, ok, attempts, seconds)
 
     def single_hull(start: float, screen: bool = True) -> Decomposition | None:
-        """The convex hull of the whole mesh, or None when its volume alone misses the target (then
-        it is recorded by volume only and kept only if CoACD finds no result of several pieces):
-        measuring its surface costs up to 0.4 s on scans with thousands of hull vertices."""
+        """The convex hull of the whole mesh, or None when its volume alone misses the target: then
+        it is recorded by its qhull volume only, and measured at the end only if nothing met the
+        target. Measuring its surface costs up to 0.4 s on scans with thousands of hull vertices."""
         points = np.asarray(mesh.vertices)
         volume_ratio = _volume(points) / float(mesh.volume)
         # 1e-3 of margin: the measured union of the reduced hull rounds the qhull volume slightly.
@@ -289,6 +290,7 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
             yield attempt(trimmed, threshold, len(parts), "trimmed", start)
 
     best = single_hull(time.perf_counter())
+    screened = best is None
     for threshold in params.thresholds:
         if (best is not None and best.meets_target) or overflows >= params.max_overflows:
             break
@@ -296,14 +298,20 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         parts = _coacd_parts(simplified, threshold, params, seed)
         overflows += len(parts) > params.max_hulls
         if len(parts) <= 1:
-            continue  # one piece is the single hull, tried first (none: every piece was flat)
+            continue  # one piece is the single hull, seen first (none: every piece was flat)
         for candidate in refinements(parts, threshold, start):
             if best is None or candidate.meets_target or candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
                 best = candidate
             if best.meets_target:
                 break
-    if best is None:  # no CoACD result of several pieces: the single hull after all
-        attempts.clear()
-        seconds.clear()
-        best = single_hull(time.perf_counter(), screen=False)
+    if screened and (best is None or not best.meets_target):
+        # Nothing met the target: the screened single hull is measured after all, and kept if it
+        # comes as close (as it was before any CoACD result could replace it).
+        if best is None:
+            attempts.clear()
+            seconds.clear()
+        single = single_hull(time.perf_counter(), screen=False)
+        if best is None or single.fidelity.excess(params.target) <= best.fidelity.excess(params.target):
+            best = single
+    assert best is not None
     return best

@@ -87,8 +87,9 @@ def _clean(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 
 def _closed_components(mesh: trimesh.Trimesh, sliver_faces: int, report: RepairReport) -> list[manifold3d.Manifold] | None:
     """The parts of a mesh that manifold3d takes as it is (closed, consistently wound, every part
-    facing outwards), slivers dropped; None when it needs `_solid_components`. Most scans are such
-    meshes, and this skips trimesh's split and normal fixing (60 ms of a 16k-face scan)."""
+    facing outwards), slivers (by manifold3d's triangle count) dropped; None when it needs
+    `_solid_components`. Most scans are such meshes, and this skips trimesh's split and per-part
+    normal fixing (60 ms of a 16k-face scan)."""
     try:
         solid = trimesh_to_manifold(mesh)
     except MeshError:
