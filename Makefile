@@ -2,7 +2,7 @@
 PYTHON ?= python3
 # PyTorch first, from its CPU index (2.13.0+cpu sorts above PyPI's CUDA 2.13.0), so a CPU machine
 # never pulls a multi-GB CUDA build; only torch itself is looked up there (its dependencies and
-# everything else come from the usual index in the second step). TORCH must match pyproject.toml.
+# everything else come from the usual index in the second step). TORCH must match constraints.txt.
 TORCH       ?= torch==2.13.0
 TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 VENV   := .venv
@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet --retries 1 --no-deps --extra-index-url $(TORCH_INDEX) '$(TORCH)'
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test,ray]'
 	touch $(STAMP)
 
 demo: setup

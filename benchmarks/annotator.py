@@ -20,7 +20,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from gomp_data.grasps.antipodal import sample_antipodal
-from gomp_data.grasps.trial import GraspTrial
+from gomp_data.sim import GraspTrial
 from gomp_data.gripper import TCP_Z, GripperCollider
 
 OBJECTS = ("003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle", "011_banana", "019_pitcher_base",

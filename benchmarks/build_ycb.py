@@ -1,14 +1,19 @@
-"""Benchmark of the full build on the YCB mirror: every stage, ending with the shards.
+"""Benchmark of the full build (YCB by default): every stage, ending with the shards.
 
     .venv/bin/python benchmarks/build_ycb.py --mirror ../shared/ycb --out /tmp/e --workers 2
+    .venv/bin/python benchmarks/build_ycb.py --mirror ../shared/ycb --out /tmp/e-analytic --grasp-sampler analytic
+    .venv/bin/python benchmarks/build_ycb.py --objects primitives --out /tmp/p --grasp-sampler analytic
     .venv/bin/python benchmarks/build_ycb.py --mirror ../shared/ycb --out /tmp/e-ray --executor ray --compare /tmp/e
     .venv/bin/python benchmarks/build_ycb.py --mirror ../shared/ycb --out /tmp/e-kill --kill-after 300 --compare /tmp/e
 
 Runs `gomp-data build --objects ycb` (after `--kill-after S` seconds the build's process group
 is killed with SIGKILL and the same command is run again to completion), then the same command
 once more (it must do no work), `gomp-data validate`, and reports: wall times, the per-stage
-time distribution from the stage records of the run that did the work, object statuses, the
-shards' sha256, and with `--compare OTHER` whether shards and manifest equal OTHER's, byte for byte.
+time distribution from the stage records of the run that did the work, object statuses, objects
+with references and references kept, the grasps stage's success rates, every rejection and
+failure with its reason, the shards' sha256, and with `--compare OTHER` whether shards and
+manifest equal OTHER's, byte for byte. `--grasp-sampler` and `--grasp-candidates` pass on to the
+build (by default the build's own: the shipped SE(3)-diffusion sampler, 2,000 grasps).
 `--no-build` reports on an existing OUT (its rerun is still timed).
 """
 
@@ -64,7 +69,10 @@ def shard_hashes(out: Path) -> dict[str, str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--objects", default="ycb", help="ycb, primitives, or a folder of meshes")
     parser.add_argument("--mirror", default="../shared/ycb")
+    parser.add_argument("--grasp-sampler")
+    parser.add_argument("--grasp-candidates", type=int)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--executor", default="local")
@@ -74,8 +82,11 @@ def main() -> None:
     parser.add_argument("--report", type=Path)
     args = parser.parse_args()
 
-    command = gomp_data("build", "--objects", "ycb", "--ycb-mirror", args.mirror, "--out", str(args.out),
-                        "--workers", str(args.workers), "--executor", args.executor)
+    command = gomp_data("build", "--objects", args.objects, "--out", str(args.out), "--workers", str(args.workers),
+                        "--executor", args.executor)
+    command += ["--ycb-mirror", args.mirror] if args.objects == "ycb" else []
+    command += ["--grasp-sampler", args.grasp_sampler] if args.grasp_sampler else []
+    command += ["--grasp-candidates", str(args.grasp_candidates)] if args.grasp_candidates else []
     report: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "command": " ".join(command[1:])}
     if not args.no_build:
         if args.kill_after:
@@ -88,6 +99,12 @@ def main() -> None:
     report["validate_rc"] = subprocess.run(gomp_data("validate", str(args.out)), capture_output=True).returncode
     manifest = json.loads((args.out / "manifest.json").read_text())
     report["statuses"] = dict(Counter(o["status"] for o in manifest["objects"].values()))
+    ok = [o for o in manifest["objects"].values() if o["status"] == "ok"]
+    graded = [o for o in manifest["objects"].values() if "success_rate" in o]
+    report["objects_with_references"] = len(ok)
+    report["references_kept"] = sum(o["references"] for o in ok)
+    report["grasp_success_rate_mean"] = float(np.mean([o["success_rate"] for o in graded])) if graded else None
+    report["grasp_successes_total"] = sum(o["successes"] for o in graded)
     report["without_references"] = {i: f"{o['stage']}: {o['error']['message']}" for i, o in manifest["objects"].items()
                                     if o["status"] in ("rejected", "failed")}
     report["shards"] = shard_hashes(args.out)

@@ -6,7 +6,7 @@ is a real top-down grasp.
 
 Per held-out object: median position and closing-axis errors of the predicted grasp, the median
 horizontal distance of predicted and target grasps from the object's origin, and how often each
-passes the re-grasp tests of a reference (`top_down_trial`: the open gripper clear of the object,
+passes the re-grasp tests of a reference (`sim.TopDownRegrasp`: the open gripper clear of the object,
 the MuJoCo trial, the table clearance).
 """
 
@@ -22,31 +22,27 @@ from gomp.eval_field import predict
 from gomp.observations import partial_cloud
 from gomp.states import label, perturbed_references
 from gomp.train_field import load
-from gomp_data.grasps.annotate import load_assets
-from gomp_data.grasps.trial import GraspTrial
-from gomp_data.gripper import GripperCollider
-from gomp_data.pipelines.stage import derive_seed
-from gomp_data.references.build import ReferenceParams, top_down_trial
+from gomp_data.seeds import derive_seed
 from gomp_data.shards import open as open_sets
+from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
 
 
-def object_row(net, sets, object_id: str, params: ReferenceParams, poses: int, seed: int) -> dict:
+def object_row(net, sets, object_id: str, params: RegraspParams, poses: int, seed: int) -> dict:
     record = sets.record(object_id)
     rng = np.random.default_rng(derive_seed(seed, object_id, "field-grasps"))
-    assets = Path(sets.root) / Path(record["object_xml"]).parent
-    _, mesh, hulls = load_assets(assets)
+    obj = SimObject(sets.local_assets(object_id))
     T = perturbed_references(np.asarray(record["ref_T_world_obj"], dtype=np.float64), poses, rng)
-    _, predicted = predict(net, np.stack([partial_cloud(mesh, pose, rng) for pose in T]))
+    _, predicted = predict(net, np.stack([partial_cloud(obj.mesh, pose, rng) for pose in T]))
     target = label(T, record)[2]
-    trial, collider = GraspTrial(assets / "object.xml", params.trial), GripperCollider(hulls)
+    regrasp = TopDownRegrasp(obj, params)
     axis = np.abs(np.einsum("ni,ni->n", predicted[:, :3, 0], target[:, :3, 0]))
     return {
         "position_error_mm": 1000 * float(np.median(np.linalg.norm(predicted[:, :3, 3] - target[:, :3, 3], axis=1))),
         "closing_axis_error_deg": float(np.degrees(np.median(np.arccos(np.clip(axis, 0, 1))))),
         "predicted_from_origin_mm": 1000 * float(np.median(np.linalg.norm(predicted[:, :2, 3] - T[:, :2, 3], axis=1))),
         "target_from_origin_mm": 1000 * float(np.median(np.linalg.norm(target[:, :2, 3] - T[:, :2, 3], axis=1))),
-        "predicted_success": float(top_down_trial(trial, collider, T, predicted, params.clearance)[1].mean()),
-        "target_success": float(top_down_trial(trial, collider, T, target, params.clearance)[1].mean()),
+        "predicted_success": float(regrasp.run(T, predicted)[1].mean()),
+        "target_success": float(regrasp.run(T, target)[1].mean()),
     }
 
 
@@ -60,7 +56,7 @@ def main() -> None:
     args = parser.parse_args()
     net, meta = load(args.checkpoint)
     sets = open_sets(args.graspsets)
-    params = ReferenceParams.from_dict(sets.manifest["build"]["params"]["references"])
+    params = RegraspParams.from_build(sets.manifest["build"])
     rows = {o: object_row(net, sets, o, params, args.poses, args.seed) for o in meta["validation_objects"]}
     columns = list(next(iter(rows.values())))
     print("| object | " + " | ".join(columns) + " |")

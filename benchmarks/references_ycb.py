@@ -24,9 +24,8 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from gomp_data.references.inversion import rest_on_table
-from gomp_data.references.settle import Settler
-from gomp_data.simulation import poses_to_qpos
+from gomp_data.poses import to_qpos
+from gomp_data.sim import Settler, rest_on_table
 
 
 def resimulate(xml: Path, refs: list[dict], friction: float) -> list[bool]:
@@ -39,7 +38,7 @@ def resimulate(xml: Path, refs: list[dict], friction: float) -> list[bool]:
     for r in refs:
         T = np.array(r["T_world_obj"])
         mujoco.mj_resetData(model, data)
-        data.qpos[:7] = poses_to_qpos(T[None])[0] + [0, 0, 0.003, 0, 0, 0, 0]
+        data.qpos[:7] = to_qpos(T[None])[0] + [0, 0, 0.003, 0, 0, 0, 0]
         for _ in range(int(2.0 / model.opt.timestep)):
             mujoco.mj_step(model, data)
         R = Rotation.from_quat(data.qpos[[4, 5, 6, 3]]).as_matrix()

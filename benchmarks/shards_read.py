@@ -39,7 +39,7 @@ def decode_ceiling(sets, epochs: int) -> dict:
         files = [stack.enter_context(sets.parquet(i)) for i in range(len(sets.shards))]
         for _ in range(epochs + 1):
             start = time.perf_counter()
-            rows = sum(files[s].read_row_group(g, use_threads=True).num_rows for s, g in sets.units())
+            rows = sum(files[s].read_row_group(g, use_threads=True).num_rows for s, g in sets.row_groups())
             rates.append(rows / (time.perf_counter() - start))
     return {"median_records_per_s": float(np.median(rates[1:]))}
 
@@ -89,7 +89,7 @@ def main() -> None:
     sets = open_sets(str(args.out))
     expected = Counter(sets.object_ids)
     report = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "repeat": args.repeat, "records": len(sets),
-              "shards": len(sets.shards), "row_groups": len(sets.units()),
+              "shards": len(sets.shards), "row_groups": len(sets.row_groups()),
               "mean_record_bytes": sum(s["bytes"] for s in sets.shards) / len(sets), "readers": {}}
     report["readers"]["pyarrow read_row_group only (2 threads)"] = decode_ceiling(sets, args.epochs)
     report["readers"]["GraspSets (numpy, 1 process)"] = epochs_of(lambda e: iter(sets), args.epochs, expected)

@@ -8,24 +8,10 @@ from typing import Optional
 
 import numpy as np
 import typer
-from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
-from gomp_data.errors import GompDataError
-
-console = Console()
-err_console = Console(stderr=True)
-EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE = 0, 1, 2
-
-
-def _open(out: str):
-    from gomp_data.shards import open as open_sets
-
-    try:
-        return open_sets(out)
-    except GompDataError as e:
-        err_console.print(f"[bold red]error:[/] {e}")
-        raise typer.Exit(EXIT_USAGE)
+from gomp_data.cli.console import EXIT_FAILED, console, err_console, open_sets, usage_error
 
 
 def _overview(manifest: dict) -> list[dict]:
@@ -35,14 +21,14 @@ def _overview(manifest: dict) -> list[dict]:
 def _print_overview(manifest: dict) -> None:
     totals = manifest["totals"]
     table = Table(title=f"{totals['in_shards']} of {totals['objects']} objects in {len(manifest['shards'])} shards")
-    for col in ("object", "status", "references", "grasps", "success rate", "reason"):
+    for col in ("object", "status", "references", "grasp sampler", "grasps", "success rate", "reason"):
         table.add_column(col)
     colour = {"ok": "green", "rejected": "yellow", "failed": "red", "unavailable": "dim"}
     for row in _overview(manifest):
-        reason = row.get("reason") or (f"{row['stage']}: {row['error']['message']}" if "error" in row else "")
+        reason = escape(row.get("reason") or (f"{row['stage']}: {row['error']['message']}" if "error" in row else ""))
         rate = row.get("success_rate")
         table.add_row(row["object_id"], f"[{colour[row['status']]}]{row['status']}", str(row.get("references", "")),
-                      str(row.get("grasps", "")), "" if rate is None else f"{rate:.2f}", reason)
+                      row.get("grasp_sampler", ""), str(row.get("grasps", "")), "" if rate is None else f"{rate:.2f}", reason)
     console.print(table)
     counts = ", ".join(f"{k} {totals[k]}" for k in ("ok", "rejected", "failed", "unavailable"))
     console.print(f"{counts}; schema {manifest['schema_version']}, code {manifest['code_version']}, seed {manifest['build']['seed']}")
@@ -52,8 +38,7 @@ def _object_details(sets, object_id: str) -> dict:
     """What one object holds: its manifest entry and, when it has a row, the row's contents."""
     entry = sets.manifest["objects"].get(object_id)
     if entry is None:
-        err_console.print(f"[bold red]error:[/] {object_id} is not in this build")
-        raise typer.Exit(EXIT_USAGE)
+        raise usage_error(f"{object_id} is not in this build")
     details = {"object_id": object_id, **entry}
     if entry["status"] != "ok":
         return details
@@ -100,7 +85,7 @@ def _render(sets, folder: Path) -> None:
 
     render_summary(sets.manifest, folder / "summary.png")
     for record in sets:
-        render_object(record, sets.root, sets.fs, folder / f"{record['object_id']}.png")
+        render_object(record, sets, folder / f"{record['object_id']}.png")
         console.print(f"{record['object_id']}: {folder / (record['object_id'] + '.png')}")
     console.print(f"summary: {folder / 'summary.png'}")
 
@@ -112,7 +97,7 @@ def inspect(
     render: Optional[Path] = typer.Option(None, "--render", help="Write one PNG per object and summary.png here."),
 ) -> None:
     """What a build holds: objects, references, grasps, success rates and failures."""
-    sets = _open(out)
+    sets = open_sets(out)
     if render is not None:
         _render(sets, render)
         return
@@ -130,11 +115,11 @@ def validate(out: str = typer.Argument(..., help="A build folder or fsspec URL."
     """Check checksums, schema and invariants; exit 1 naming every problem found."""
     from gomp_data.shards.validate import validate as find_problems
 
-    _open(out)
+    open_sets(out)
     problems = find_problems(out)
     for problem in problems:
-        err_console.print(f"[red]problem:[/] {problem}")
+        err_console.print(f"[red]problem:[/] {escape(problem)}")
     if problems:
         err_console.print(f"{len(problems)} problem{'s' if len(problems) != 1 else ''} in {out}")
-        raise typer.Exit(EXIT_PROBLEMS)
+        raise typer.Exit(EXIT_FAILED)
     console.print(f"{out}: valid")

@@ -9,14 +9,15 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, DownloadColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from gomp_data import __version__
+from gomp_data.cli.console import EXIT_FAILED, EXIT_OK, console, err_console, usage_error
 from gomp_data.cli.inspection import inspect, validate
 from gomp_data.cli.sampler import sampler_app
-from gomp_data.errors import ConfigError, GompDataError
+from gomp_data.errors import GompDataError
 
 app = typer.Typer(help="Build graspable sets from object meshes.", no_args_is_help=True, add_completion=False)
 objects_app = typer.Typer(help="Object catalogues.", no_args_is_help=True)
@@ -24,15 +25,6 @@ app.add_typer(objects_app, name="objects")
 grasps_app = typer.Typer(help="Grasp labels.", no_args_is_help=True)
 app.add_typer(grasps_app, name="grasps")
 app.add_typer(sampler_app, name="sampler")
-console = Console()
-err_console = Console(stderr=True)
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
-
-
-def _fail_usage(message: str) -> None:
-    err_console.print(f"[bold red]error:[/] {message}")
-    raise typer.Exit(EXIT_USAGE)
 
 
 def _split(text: Optional[str]) -> list[str]:
@@ -55,8 +47,8 @@ def objects_list(
 
     try:
         entries = open_source(objects).entries()
-    except ConfigError as e:
-        _fail_usage(str(e))
+    except GompDataError as e:
+        raise usage_error(str(e))
     if as_json:
         typer.echo(json.dumps([vars(e) for e in entries], indent=2))
         return
@@ -84,9 +76,10 @@ def build(
     units: str = typer.Option("auto", "--units", help="Mesh units: auto (mm if larger than 3 m), m, cm, mm."),
     density: float = typer.Option(500.0, "--density", min=1e-6, help="kg/m³ for objects without a known mass."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun stages that failed with the same inputs."),
-    grasp_sampler: Optional[str] = typer.Option(None, "--grasp-sampler", help="Grasp candidates: analytic (antipodal) or "
-                                                "se3dif (the diffusion sampler; the default when --grasp-checkpoint is given)."),
-    grasp_checkpoint: Optional[Path] = typer.Option(None, "--grasp-checkpoint", help="Sampler checkpoint for se3dif."),
+    grasp_sampler: str = typer.Option("se3dif", "--grasp-sampler", help="se3dif: the SE(3)-diffusion sampler (default); "
+                                      "analytic: antipodal candidates (labels, baselines, sampler training)."),
+    grasp_checkpoint: Optional[str] = typer.Option(None, "--grasp-checkpoint", help="Sampler checkpoint for se3dif: a file, "
+                                                   "or the shipped se3dif-compact (the default; models/README.md)."),
     grasp_candidates: int = typer.Option(2000, "--grasp-candidates", min=1, help="Collision-free grasp candidates per "
                                          "object (analytic), or grasps sampled per object (se3dif)."),
     num_references: int = typer.Option(10, "--num-references", min=1, help="References (G) kept per object."),
@@ -96,22 +89,18 @@ def build(
     from gomp_data.datasets import open_source
     from gomp_data.pipelines.executors import make_executor
     from gomp_data.pipelines.runner import BuildConfig, build as run_build, resolve_stages
-    from gomp_data.pipelines.stages import default_params
+    from gomp_data.grasps.se3dif.checkpoints import DEFAULT
+    from gomp_data.pipelines.stages import default_params, grasp_params
 
     if units not in ("auto", "m", "cm", "mm"):
-        _fail_usage(f"--units {units!r}: expected auto, m, cm or mm")
+        raise usage_error(f"--units {units!r}: expected auto, m, cm or mm")
+    if grasp_checkpoint is not None and grasp_sampler != "se3dif":
+        raise usage_error(f"--grasp-checkpoint is read by --grasp-sampler se3dif only, not {grasp_sampler}")
     try:
-        source = open_source(objects, ycb_mirror=ycb_mirror)
         params = default_params()
         params["assets"].update(units=units, density=density)
-        sampler = grasp_sampler or ("se3dif" if grasp_checkpoint else "analytic")
-        params["grasps"].update(sampler=sampler, candidates=grasp_candidates)
-        if sampler == "se3dif":
-            if grasp_checkpoint is None:
-                _fail_usage("--grasp-sampler se3dif needs --grasp-checkpoint CKPT (models/se3dif-compact.pt is one)")
-            from gomp_data.grasps.se3dif.synthesize import checkpoint_params
-
-            params["grasps"]["se3dif"] = checkpoint_params(grasp_checkpoint)
+        params["grasps"] = grasp_params(grasp_sampler, grasp_candidates, grasp_checkpoint or DEFAULT, check=True)
+        source = open_source(objects, ycb_mirror=ycb_mirror)
         params["references"].update(num_references=num_references)
         params["references"]["settle"].update(table_friction=table_friction)
         config = BuildConfig(out=out, stages=resolve_stages(_split(stages)), params=params, seed=seed,
@@ -119,8 +108,8 @@ def build(
         pool = make_executor(executor, workers, ray_address)
         with _BuildProgress() as progress:
             outcomes = run_build(source, config, pool, only=_split(only) or None, on_event=progress.event)
-    except GompDataError as e:  # configuration problems and a held build lock
-        _fail_usage(str(e))
+    except GompDataError as e:  # configuration problems (a bad checkpoint among them) and a held build lock
+        raise usage_error(str(e))
     _print_summary(outcomes, config.stages)
     if "shards" in config.stages:
         manifest = json.loads((out / "manifest.json").read_text())
@@ -135,24 +124,16 @@ def grasps_export(
     fmt: str = typer.Option("acronym", "--format", help="acronym (HDF5, ACRONYM's keys)."),
 ) -> None:
     """Write every object's simulated grasps in ACRONYM's HDF5 layout."""
-    import json as _json
-
-    from gomp_data.grasps.acronym import from_annotation, write_acronym
-    from gomp_data.grasps.annotate import load_grasps
+    from gomp_data.grasps.acronym import export_build
 
     if fmt != "acronym":
-        _fail_usage(f"--format {fmt!r}: only 'acronym' is supported")
-    folders = sorted(p for p in (out / "objects").glob("*/grasps") if (p / "summary.json").is_file())
-    if not folders:
-        _fail_usage(f"{out} has no grasps (run gomp-data build --stages assets,grasps first)")
-    for folder in folders:
-        object_id = folder.parent.name
-        meta = _json.loads((folder.parent / "assets" / "meta.json").read_text())
-        record = _json.loads((folder.parent / "stage-grasps.json").read_text())
-        friction = record["params"]["trial"]["friction"]
-        mesh_file = str((folder.parent / "assets" / "mesh.obj").resolve())
-        write_acronym(dest / f"{object_id}.h5", from_annotation(meta, load_grasps(folder), friction, mesh_file))
-        console.print(f"{object_id}: {dest / (object_id + '.h5')}")
+        raise usage_error(f"--format {fmt!r}: only 'acronym' is supported")
+    try:
+        written = export_build(out, dest)
+    except GompDataError as e:
+        raise usage_error(str(e))
+    for path in written:
+        console.print(f"{path.stem}: {path}")
 
 
 app.command()(inspect)
@@ -183,10 +164,10 @@ class _BuildProgress:
         if kind == "start":
             self._objects = self.progress.add_task("objects", total=data["total"])
             for entry in data["unavailable"]:
-                err_console.print(f"[yellow]unavailable[/] {entry.object_id}: {entry.reason}")
+                err_console.print(f"[yellow]unavailable[/] {entry.object_id}: {escape(entry.reason)}")
         elif kind == "unavailable":
             self.progress.advance(self._objects)
-            err_console.print(f"[yellow]unavailable[/] {data['reason']}")
+            err_console.print(f"[yellow]unavailable[/] {escape(data['reason'])}")
         elif kind == "download":
             task = self._download_tasks.get(data["object_id"])
             if task is None:
@@ -200,7 +181,7 @@ class _BuildProgress:
             stopped = outcome.stopped_at
             if stopped is not None:
                 colour = "red" if stopped.status == "failed" else "yellow"
-                err_console.print(f"[{colour}]{stopped.status}[/] {outcome.object_id} in {stopped.stage}: {stopped.error['message']}")
+                err_console.print(f"[{colour}]{stopped.status}[/] {outcome.object_id} in {stopped.stage}: {escape(stopped.error['message'])}")
 
 
 def _print_summary(outcomes, stages: tuple[str, ...]) -> None:
@@ -211,6 +192,6 @@ def _print_summary(outcomes, stages: tuple[str, ...]) -> None:
         done = [s.stage + (" (cached)" if s.status == "cached" else "") for s in o.stages if s.status in ("done", "cached")]
         stopped = o.stopped_at
         colour = "red" if o.failed else "yellow"
-        error = f"[{colour}]{stopped.stage}: {stopped.error['type']}: {stopped.error['message']}" if stopped else ""
+        error = f"[{colour}]{stopped.stage}: {stopped.error['type']}: {escape(stopped.error['message'])}" if stopped else ""
         table.add_row(o.object_id, ", ".join(done) or "-", f"{o.seconds:.1f}", error)
     console.print(table)

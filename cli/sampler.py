@@ -8,33 +8,23 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.markup import escape
 from rich.table import Table
 
+from gomp_data.cli.console import console, err_console, progress, usage_error
+
 sampler_app = typer.Typer(help="The SE(3)-diffusion grasp sampler.", no_args_is_help=True)
-console = Console()
-err_console = Console(stderr=True)
 
 
-def _usage(message: str) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {message}")
-    return typer.Exit(2)
-
-
-def _progress() -> Progress:
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    return Progress(*columns, console=err_console)
-
-
-def _load(checkpoint: Path):
+def _load(checkpoint: str):
     from gomp_data.errors import GompDataError
+    from gomp_data.grasps.se3dif.checkpoints import resolve
     from gomp_data.grasps.se3dif.train import load
 
     try:
-        return load(checkpoint)
+        return load(resolve(checkpoint))
     except GompDataError as e:
-        raise _usage(f"--checkpoint {e}")
+        raise usage_error(f"--checkpoint {e}")
 
 
 @sampler_app.command("train")
@@ -46,7 +36,8 @@ def train(
     seed: int = typer.Option(0, "--seed"),
     resume: bool = typer.Option(False, "--resume", help="Continue from --out when it exists."),
 ) -> None:
-    """Train on a build's successful grasps, objects split into training and validation."""
+    """Train on the analytic annotator's successful grasps of a build's training split, validating on its
+    validation split (the build's split.json)."""
     from dataclasses import replace
 
     from gomp_data.errors import GompDataError
@@ -54,26 +45,26 @@ def train(
     from gomp_data.grasps.se3dif.train import TrainConfig, train as run
 
     if config not in CONFIGS:
-        raise _usage(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
+        raise usage_error(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
     settings = replace(TrainConfig(), steps=steps, seed=seed)
-    with _progress() as progress:
-        task = progress.add_task("loading objects", total=steps)
+    with progress() as bar:
+        task = bar.add_task("loading objects", total=steps)
 
         def report(step: int, loss: float, validation: float | None) -> None:
             text = f"step loss {loss:.3f}" + (f", held-out {validation:.3f}" if validation is not None else "")
-            progress.update(task, completed=step, description=text)
+            bar.update(task, completed=step, description=text)
 
         try:
             history = run(grasps, out, settings, CONFIGS[config], resume=resume, progress=report)
         except GompDataError as e:
-            raise _usage(str(e))
+            raise usage_error(str(e))
     console.print(f"held-out loss {history['validation'][0]:.3f} → {history['validation'][-1]:.3f} after "
                   f"{history['step'][-1]} steps ({history['seconds'][-1]:.0f} s): {out}, {out.with_suffix('.png')}")
 
 
 @sampler_app.command("sample")
 def sample(
-    checkpoint: Path = typer.Option(..., "--checkpoint"),
+    checkpoint: str = typer.Option("se3dif-compact", "--checkpoint", help="A file, or the shipped se3dif-compact."),
     mesh: Path = typer.Option(..., "--mesh", help="A mesh in metres; grasps come in its frame."),
     n: int = typer.Option(100, "-n", min=1),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the grasps as (n, 4, 4) .npy."),
@@ -92,9 +83,9 @@ def sample(
     try:
         shape = trimesh.load(mesh, force="mesh")
     except (OSError, ValueError) as e:
-        raise _usage(f"--mesh {mesh}: cannot be read ({e})")
+        raise usage_error(f"--mesh {mesh}: cannot be read ({e})")
     if not len(shape.faces):
-        raise _usage(f"--mesh {mesh}: no faces")
+        raise usage_error(f"--mesh {mesh}: no faces")
     start = time.perf_counter()
     grasps = sample_grasps(net, surface_cloud(shape, np.random.default_rng(seed)), n, seed)
     seconds = time.perf_counter() - start
@@ -105,10 +96,11 @@ def sample(
 
 @sampler_app.command("eval")
 def evaluate(
-    checkpoint: Path = typer.Option(..., "--checkpoint"),
+    checkpoint: str = typer.Option("se3dif-compact", "--checkpoint", help="A file, or the shipped se3dif-compact."),
     objects: str = typer.Option("ycb", "--objects", help="ycb, primitives, or a folder of meshes."),
     out: Path = typer.Option(..., "--out", help="Build folder for the objects' assets and annotator labels (reused when built)."),
-    split: str = typer.Option("validation", "--split", help="validation, training (the checkpoint's), or all."),
+    split: str = typer.Option("validation", "--split", help="validation or training (the objects the checkpoint held out "
+                              "or trained on), or all."),
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated object ids (instead of --split)."),
     n: int = typer.Option(100, "-n", min=1, help="Grasps sampled per object."),
     ycb_mirror: Optional[str] = typer.Option(None, "--ycb-mirror"),
@@ -123,35 +115,37 @@ def evaluate(
     from gomp_data.grasps.se3dif.evaluate import evaluate_object, summarise
     from gomp_data.pipelines.executors import make_executor
     from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
-    from gomp_data.pipelines.stages import default_params
+    from gomp_data.pipelines.stages import default_params, grasp_params
 
     net, meta = _load(checkpoint)
     splits = {"validation": meta["validation_objects"], "training": meta["training_objects"],
               "all": meta["training_objects"] + meta["validation_objects"]}
     if not only and split not in splits:
-        raise _usage(f"--split {split!r}: expected validation, training or all")
+        raise usage_error(f"--split {split!r}: expected validation, training or all")
     ids = [i.strip() for i in only.split(",") if i.strip()] if only else sorted(splits[split])
     try:
         source = open_source(objects, ycb_mirror=ycb_mirror)
-        config = BuildConfig(out=out, stages=resolve_stages(["grasps"]), params=default_params(), seed=seed)
+        params = default_params() | {"grasps": grasp_params("analytic")}  # the labels the sampler is measured against
+        config = BuildConfig(out=out, stages=resolve_stages(["grasps"]), params=params, seed=seed)
         outcomes = build(source, config, make_executor("local", workers, None), only=ids)
     except GompDataError as e:
-        raise _usage(str(e))
+        raise usage_error(str(e))
     ready = [o.object_id for o in outcomes if o.ok]
     for o in outcomes:
         if not o.ok:
-            err_console.print(f"[yellow]skipped[/] {o.object_id}: {o.stopped_at.error['message'] if o.stopped_at else 'not built'}")
+            reason = o.stopped_at.error["message"] if o.stopped_at else "not built"
+            err_console.print(f"[yellow]skipped[/] {o.object_id}: {escape(reason)}")
     rows = []
-    with _progress() as progress:
-        task = progress.add_task("objects", total=len(ready))
+    with progress() as bar:
+        task = bar.add_task("objects", total=len(ready))
         for object_id in ready:
             rows.append(evaluate_object(net, out, object_id, n, seed))
-            progress.advance(task)
+            bar.advance(task)
     if not rows:
-        raise _usage("no object could be evaluated")
+        raise usage_error("no object could be evaluated")
     report = {"checkpoint": str(checkpoint), "split": "only" if only else split, "samples_per_object": n,
               **summarise(rows), "objects": rows}
-    table = Table(title=f"{checkpoint.name} on {len(rows)} objects ({report['split']})")
+    table = Table(title=f"{Path(checkpoint).name} on {len(rows)} objects ({report['split']})")
     for column in ("object", "success", "collision-free", "coverage", "EMD", "analytic", "analytic (FCL-clear)", "random"):
         table.add_column(column)
     for r in rows + [{"object_id": "mean", **report}]:

@@ -7,7 +7,9 @@ from pathlib import Path
 
 from gomp_data.errors import ConfigError
 
-from .base import ObjectEntry, ObjectSource, ObjectSpec, Progress, default_cache_dir
+from gomp_data.files import default_cache_dir
+
+from .base import ObjectEntry, ObjectSource, ObjectSpec, Progress
 from .folder import FolderSource
 from .primitives import PrimitivesSource
 from .ycb import YcbSource

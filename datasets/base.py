@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,8 +45,3 @@ class ObjectSource(Protocol):
         """Make the object's mesh available locally; raises SourceError naming the object."""
         ...
 
-
-def default_cache_dir() -> Path:
-    """`$GOMP_DATA_CACHE`, else `~/.cache/gomp-data`: downloads survive across builds."""
-    env = os.environ.get("GOMP_DATA_CACHE")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "gomp-data"

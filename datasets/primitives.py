@@ -17,9 +17,9 @@ import trimesh
 from manifold3d import CrossSection, Error, Manifold
 
 from gomp_data.errors import SourceError
-from gomp_data.files import atomic_write_bytes
+from gomp_data.files import atomic_write_bytes, default_cache_dir
 
-from .base import ObjectEntry, ObjectSpec, Progress, default_cache_dir
+from .base import ObjectEntry, ObjectSpec, Progress
 
 SEGMENTS = 64
 """Circular segments per full turn: a few hundred to a few thousand faces per round object."""

@@ -31,9 +31,9 @@ from urllib.parse import urljoin, urlsplit
 from urllib.request import Request, url2pathname, urlopen
 
 from gomp_data.errors import ConfigError, ObjectUnavailable, SourceError
-from gomp_data.files import atomic_write_json, atomic_write_text, replace_dir, sha256_file
+from gomp_data.files import atomic_path, atomic_write_json, atomic_write_text, default_cache_dir, replace_dir, sha256_file
 
-from .base import ObjectEntry, ObjectSpec, Progress, default_cache_dir
+from .base import ObjectEntry, ObjectSpec, Progress
 
 DEFAULT_BASE_URL = "http://ycb-benchmarks.s3-website-us-east-1.amazonaws.com/data/"
 NO_SCAN = "no google_16k scan upstream"
@@ -184,25 +184,19 @@ class YcbSource:
         """Fetch the archive to a per-process temporary file, record its hash, then rename it in."""
         archive, record_path = self._archive_paths(object_id)
         url = urljoin(self.base_url, f"google/{archive.name}")
-        archive.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{archive.name}.{os.getpid()}.", suffix=".part", dir=archive.parent)
         try:
-            with os.fdopen(fd, "w+b") as f:
-                self._transfer(url, f, progress)
-                f.flush()
-                os.fsync(f.fileno())
-            record = {"url": url, "sha256": sha256_file(tmp), "size": os.path.getsize(tmp)}
-            # Record first: a crash before the rename leaves a record without archive, which re-fetches.
-            atomic_write_json(record_path, record)
-            os.replace(tmp, archive)
+            with atomic_path(archive) as tmp:
+                with open(tmp, "w+b") as f:
+                    self._transfer(url, f, progress)
+                record = {"url": url, "sha256": sha256_file(tmp), "size": os.path.getsize(tmp)}
+                # Record first: a crash before the rename leaves a record without archive, which re-fetches.
+                atomic_write_json(record_path, record)
         except (FileNotFoundError, HTTPError) as e:
             if isinstance(e, FileNotFoundError) or e.code == 404:
                 raise ObjectUnavailable(f"{object_id}: not on this mirror ({url})") from e
             raise SourceError(f"{object_id}: download of {url} failed: {e}") from e
         except (OSError, http.client.HTTPException) as e:
             raise SourceError(f"{object_id}: download of {url} failed: {e}") from e
-        finally:
-            Path(tmp).unlink(missing_ok=True)
         return record
 
     def _transfer(self, url: str, f: BinaryIO, progress: Progress | None) -> None:

@@ -1,6 +1,7 @@
 """`gomp eval --task field`: the paper's validation of the transition signal, in simulation.
 
-Held-out objects (the checkpoint's validation split) are dropped in random orientations and come
+Objects (by default the test split of the build, which the network never trained or was
+selected on; any side of any build's split, `--split all` for every object) are dropped in random orientations and come
 to rest, and are placed at perturbed references (shifted and turned on the table, so also at
 rest): random drops alone are seldom near a reference, which leaves too few graspable poses to
 measure a separation on. The network reads each pose's partial cloud and predicts d̄ and a
@@ -26,12 +27,9 @@ from gomp.field import EPSILON
 from gomp.field_net import FieldNet, grasp_poses
 from gomp.observations import partial_cloud
 from gomp.states import object_states
-from gomp_data.grasps.annotate import load_assets
-from gomp_data.grasps.trial import GraspTrial
-from gomp_data.gripper import GripperCollider
-from gomp_data.pipelines.stage import derive_seed
-from gomp_data.references.build import ReferenceParams, top_down_trial
+from gomp_data.seeds import derive_seed
 from gomp_data.shards import GraspSets
+from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
 
 
 KINDS = ("random resting poses", "perturbed references")
@@ -102,16 +100,14 @@ def predict(net: FieldNet, clouds: np.ndarray, batch_size: int = 256) -> tuple[n
     return np.concatenate(dbar), np.concatenate(grasps)
 
 
-def object_poses(net: FieldNet, sets: GraspSets, object_id: str, params: ReferenceParams, config: EvalConfig) -> PoseResults:
-    """One held-out object's resting poses (random drops and perturbed references), predicted and labelled."""
+def object_poses(net: FieldNet, sets: GraspSets, object_id: str, params: RegraspParams, config: EvalConfig) -> PoseResults:
+    """One object's resting poses (random drops and perturbed references), predicted and labelled."""
     record = sets.record(object_id)
     rng = np.random.default_rng(derive_seed(config.seed, object_id, "field-eval"))
-    assets = Path(sets.root) / Path(record["object_xml"]).parent
-    _, mesh, hulls = load_assets(assets)
-    states = object_states(record, sets.root, mesh, config.poses, config.perturbed, rng)
-    predicted, T_world_grasp = predict(net, np.stack([partial_cloud(mesh, T, rng) for T in states.T_world_obj]))
-    trial, collider = GraspTrial(assets / "object.xml", params.trial), GripperCollider(hulls)
-    _, ok = top_down_trial(trial, collider, states.T_world_obj, T_world_grasp, params.clearance)
+    obj = SimObject(sets.local_assets(object_id))
+    states = object_states(record, obj, config.poses, config.perturbed, rng)
+    predicted, T_world_grasp = predict(net, np.stack([partial_cloud(obj.mesh, T, rng) for T in states.T_world_obj]))
+    _, ok = TopDownRegrasp(obj, params).run(states.T_world_obj, T_world_grasp)
     return PoseResults(np.full(len(ok), object_id), states.kind, predicted, states.dbar, ok)
 
 
@@ -133,7 +129,7 @@ def evaluate_field(net: FieldNet, sets: GraspSets, object_ids: list[str], config
                    progress=None) -> tuple[dict, PoseResults]:
     """The report over `object_ids`: overall with ε chosen on all poses, at the default ε, at a
     sweep of ε, per kind of pose and per object."""
-    params = ReferenceParams.from_dict(sets.manifest["build"]["params"]["references"])
+    params = RegraspParams.from_build(sets.manifest["build"])
     parts = []
     for object_id in object_ids:
         parts.append(object_poses(net, sets, object_id, params, config))
@@ -160,20 +156,34 @@ def plot_histogram(results: PoseResults, epsilon: float, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6, 4), dpi=90)
     bins = np.linspace(min(results.predicted.min(), 0.0), results.predicted.max(), 40)
     for mask, name, colour in ((results.graspable, "graspable", "tab:green"), (~results.graspable, "not graspable", "tab:red")):
-        ax.hist(results.predicted[mask], bins=bins, density=True, alpha=0.6, color=colour, label=f"{name} ({int(mask.sum())} poses)")
-    ax.axvline(epsilon, color="k", linestyle="--", label=f"ε = {epsilon:.3f}")
+        if mask.any():  # an empty class has no density
+            ax.hist(results.predicted[mask], bins=bins, density=True, alpha=0.6, color=colour, label=f"{name} ({int(mask.sum())} poses)")
+    if np.isfinite(epsilon):
+        ax.axvline(epsilon, color="k", linestyle="--", label=f"ε = {epsilon:.3f}")
     ax.set_xlabel("predicted d̄")
     ax.set_ylabel("density (each class)")
-    ax.set_title(f"held-out objects at rest: AUROC {auroc(-results.predicted, results.graspable):.3f}", fontsize=9)
+    separation = auroc(-results.predicted, results.graspable)
+    ax.set_title(f"objects at rest: AUROC {separation:.3f}" if np.isfinite(separation) else
+                 "objects at rest: one class only, no AUROC", fontsize=9)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
 
+def _defined(value):
+    """The report with undefined figures (NaN: an AUROC with one class, a rate over no poses) as
+    JSON null, which every JSON reader accepts."""
+    if isinstance(value, dict):
+        return {k: _defined(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_defined(v) for v in value]
+    return None if isinstance(value, float) and not np.isfinite(value) else value
+
+
 def write_report(report: dict, results: PoseResults, out: Path) -> None:
     """`out`.json (the report), `out`.png (the histogram), `out`.npz (every pose)."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(report, indent=2))
+    out.with_suffix(".json").write_text(json.dumps(_defined(report), indent=2))
     plot_histogram(results, report["epsilon"], out.with_suffix(".png"))
     np.savez(out.with_suffix(".npz"), **vars(results))

@@ -6,7 +6,7 @@ bounding-box diagonal L. Objects with fewer references than the batch's G pad `r
 `mask` (False for padding), which makes those distances +inf.
 
 Constants the paper gives (appendix, reward table): k1 = 0.3, k2 = 200, β = γ = 0.995,
-w_reach = 0.2, w_manip = 1.0, and the success tolerances of §5.1. It gives none for τ, λ, ε
+w_reach = 0.2, w_manip = 1.0, and the success tolerances of §5.1 (`gomp_data.success`). It gives none for τ, λ, ε
 or K; the defaults here are ours, with the reason beside each.
 """
 
@@ -16,6 +16,9 @@ import math
 from dataclasses import dataclass
 
 import torch
+
+from gomp_data.poses import rotation_angle
+from gomp_data.success import SUCCESS
 
 K1, K2, BETA, GAMMA = 0.3, 200.0, 0.995, 0.995
 W_REACH, W_MANIP = 0.2, 1.0
@@ -30,8 +33,6 @@ EPSILON = 0.1
 about the paper's 5 cm success tolerance for a 0.5 m diagonal."""
 WINDOW = 5
 """K, the stopping window (steps). Ours: a few control steps of consistently low distance."""
-SUCCESS_POSITION, SUCCESS_ANGLE = 0.05, math.radians(15.0)
-SUCCESS_LINVEL, SUCCESS_ANGVEL = 0.01, 0.1
 
 
 def pose_distance(poses: torch.Tensor, refs: torch.Tensor, keypoints: torch.Tensor,
@@ -92,21 +93,16 @@ def total_reward(reach: torch.Tensor, manip: torch.Tensor, w_reach: float = W_RE
     return w_reach * reach + w_manip * manip
 
 
-def rotation_angle(R_a: torch.Tensor, R_b: torch.Tensor) -> torch.Tensor:
-    """Angle of R_aᵀ R_b (rad), broadcasting over leading dimensions."""
-    trace = (R_a * R_b).sum((-1, -2))
-    return torch.arccos(((trace - 1) / 2).clamp(-1.0, 1.0))
-
-
 def is_success(poses: torch.Tensor, refs: torch.Tensor, linvel: torch.Tensor, angvel: torch.Tensor,
                mask: torch.Tensor | None = None) -> torch.Tensor:
-    """Paper §5.1: within 5 cm and 15° of any reference, and at rest (< 0.01 m/s, < 0.1 rad/s): [B] bool."""
+    """Paper §5.1 (`gomp_data.success`): within 5 cm and 15° of any reference, and at rest
+    (< 0.01 m/s, < 0.1 rad/s): [B] bool."""
     position = torch.linalg.vector_norm(poses[:, None, :3, 3] - refs[..., :3, 3], dim=-1)
     angle = rotation_angle(poses[:, None, :3, :3], refs[..., :3, :3])
-    near = (position < SUCCESS_POSITION) & (angle < SUCCESS_ANGLE)
+    near = (position < SUCCESS.position) & (angle < SUCCESS.angle)
     if mask is not None:
         near &= mask
-    return near.any(-1) & (linvel < SUCCESS_LINVEL) & (angvel < SUCCESS_ANGVEL)
+    return near.any(-1) & SUCCESS.at_rest(linvel, angvel)
 
 
 class StoppingRule:

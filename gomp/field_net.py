@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from gomp.observations import WORKSPACE_CENTRE
+from gomp_data.poses import from_rotation_6d, rotation_6d
 
 W_DISTANCE, W_POSITION, W_ROTATION = 100.0, 100.0, 10.0
 
@@ -61,7 +62,7 @@ def targets(dbar: np.ndarray, T_world_grasp: np.ndarray) -> dict[str, torch.Tens
     T = np.asarray(T_world_grasp, dtype=np.float64)
     return {"dbar": torch.as_tensor(dbar, dtype=torch.float32),
             "position": torch.as_tensor(T[:, :3, 3], dtype=torch.float32),
-            "rotation6d": torch.as_tensor(T[:, :3, :2].transpose(0, 2, 1).reshape(-1, 6), dtype=torch.float32)}
+            "rotation6d": torch.as_tensor(rotation_6d(T), dtype=torch.float32)}
 
 
 def symmetric_rotation_mse(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -71,16 +72,10 @@ def symmetric_rotation_mse(predicted: torch.Tensor, target: torch.Tensor) -> tor
 
 
 def grasp_poses(prediction: dict[str, torch.Tensor]) -> np.ndarray:
-    """(B, 4, 4) float64 world grasps from predicted positions and 6D rotations: Gram–Schmidt on
-    the two predicted columns (closing axis x, then y), z = x × y."""
-    r = prediction["rotation6d"].detach().double().cpu().numpy().reshape(-1, 2, 3)
-    x = r[:, 0] / np.linalg.norm(r[:, 0], axis=1, keepdims=True)
-    y = r[:, 1] - np.einsum("ni,ni->n", x, r[:, 1])[:, None] * x
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
-    T = np.tile(np.eye(4), (len(r), 1, 1))
-    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2] = x, y, np.cross(x, y)
-    T[:, :3, 3] = prediction["position"].detach().double().cpu().numpy()
-    return T
+    """(B, 4, 4) float64 world grasps from predicted positions and 6D rotations (closing axis x,
+    then y; `gomp_data.poses.from_rotation_6d`)."""
+    numpy = {k: prediction[k].detach().double().cpu().numpy() for k in ("rotation6d", "position")}
+    return from_rotation_6d(numpy["rotation6d"], numpy["position"])
 
 
 def loss(prediction: dict[str, torch.Tensor], target: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:

@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-POINTS = 512
-"""Policy observation points (paper, appendix table)."""
+from gomp_data.shards import OBSERVATION_POINTS as POINTS
 WORKSPACE_CENTRE = np.array([0.5, 0.0, 0.0])
 """The table point under the gripper's home position (DESIGN.md: home (0.5, 0, 0.4))."""
 WORKSPACE = (np.array([0.2, -0.3, 0.002]), np.array([0.8, 0.3, 0.5]))

@@ -11,16 +11,13 @@ grasp moved with the object (T_world_obj · T_obj_grasp[i*]).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
-import trimesh
 from scipy.spatial.transform import Rotation
 
 from gomp.field import LAMBDA, TAU, anchored_distance, normalized, pose_distance
-from gomp_data.references.inversion import rest_on_table
-from gomp_data.references.settle import Settler
+from gomp_data.sim import Settler, SimObject
 
 WORKSPACE_XY = ((0.35, 0.65), (-0.15, 0.15))
 """Where random resting poses are dropped (m): around the point under the gripper's home."""
@@ -42,17 +39,6 @@ class States:
     """(N, 4, 4) the nearest reference's grasp, moved with the object."""
     kind: np.ndarray
     """(N,) 0 random resting pose, 1 perturbed reference."""
-
-
-def random_resting_poses(object_xml: str | Path, vertices: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    """Random orientations on the table, dropped in MuJoCo; only those that came to rest."""
-    T = np.tile(np.eye(4), (count, 1, 1))
-    T[:, :3, :3] = Rotation.random(count, random_state=rng).as_matrix()
-    T[:, 0, 3] = rng.uniform(*WORKSPACE_XY[0], count)
-    T[:, 1, 3] = rng.uniform(*WORKSPACE_XY[1], count)
-    settled = Settler(object_xml).settle(rest_on_table(T, vertices), seed=int(rng.integers(2**31)))
-    at_rest = (settled.linvel < 0.01) & (settled.angvel < 0.1) & (settled.T_world_obj[:, 2, 3] > -0.01)
-    return settled.T_world_obj[at_rest]
 
 
 def perturbed_references(refs: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -84,12 +70,11 @@ def label(T_world_obj: np.ndarray, record: dict, tau: float = TAU, lam: float = 
     return dbar.numpy(), nearest.numpy(), T_world_obj @ grasps
 
 
-def object_states(record: dict, root: Path, mesh: trimesh.Trimesh, resting: int, perturbed: int,
-                  rng: np.random.Generator) -> States:
-    """Training states of one shard record (`root` is the build folder its asset paths are in,
-    `mesh` its repaired mesh, which the caller also needs for the observations)."""
-    poses = np.concatenate([random_resting_poses(Path(root) / record["object_xml"], mesh.vertices, resting, rng),
-                            perturbed_references(np.asarray(record["ref_T_world_obj"], dtype=np.float64), perturbed, rng)])
+def object_states(record: dict, obj: SimObject, resting: int, perturbed: int, rng: np.random.Generator) -> States:
+    """Training states of one shard record and its object (whose mesh the caller also needs for
+    the observations): random drops in the workspace that came to rest, and perturbed references."""
+    dropped = Settler(obj.xml).random_drops(obj.mesh.vertices, resting, rng, WORKSPACE_XY)
+    poses = np.concatenate([dropped, perturbed_references(np.asarray(record["ref_T_world_obj"], dtype=np.float64), perturbed, rng)])
     kind = np.concatenate([np.zeros(len(poses) - perturbed, dtype=np.int8), np.ones(perturbed, dtype=np.int8)])
     dbar, nearest, grasps = label(poses, record)
     return States(poses, dbar, nearest, grasps, kind)

@@ -1,6 +1,7 @@
 """`gomp train --task field`: samples from a build's graspable sets, training, checkpoints, loss plot.
 
-Objects are split into training and validation by a seeded permutation of their ids. Each
+The network trains on the objects of the build's training split and keeps the checkpoint of
+the best loss on its validation split (`OUT/split.json`, the split every trainer uses). Each
 object gives `states` states (half random resting poses, half perturbed references, see
 `gomp.states`), each seen as one partial cloud. The checkpoint holds the weights, the network
 and training configuration, the split, the build and shard hashes it was trained on, and the
@@ -10,27 +11,28 @@ loss history.
 from __future__ import annotations
 
 import json
+import pickle
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-import trimesh
 
 from gomp.field_net import FieldNet, FieldNetConfig, loss, targets
 from gomp.observations import partial_cloud
 from gomp.states import object_states
-from gomp_data.pipelines.stage import derive_seed
+from gomp_data.errors import ConfigError
+from gomp_data.plots import plot_losses
+from gomp_data.seeds import derive_seed
 from gomp_data.shards import GraspSets
-from gomp_data.training import plot_losses, split
+from gomp_data.sim import SimObject
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     states: int = 200
     """States per object (half resting, half perturbed references)."""
-    validation_fraction: float = 0.2
     epochs: int = 30
     batch_size: int = 64
     learning_rate: float = 1e-3
@@ -43,9 +45,9 @@ def samples(sets: GraspSets, object_ids: list[str], states: int, seed: int) -> t
     for object_id in object_ids:
         record = sets.record(object_id)
         rng = np.random.default_rng(derive_seed(seed, object_id, "field-states"))
-        mesh = trimesh.load(Path(sets.root) / record["mesh_obj"], force="mesh", process=False)
-        s = object_states(record, Path(sets.root), mesh, states // 2, states - states // 2, rng)
-        clouds += [partial_cloud(mesh, T, rng) for T in s.T_world_obj]
+        obj = SimObject(sets.local_assets(object_id))
+        s = object_states(record, obj, states // 2, states - states // 2, rng)
+        clouds += [partial_cloud(obj.mesh, T, rng) for T in s.T_world_obj]
         dbar.append(s.dbar)
         grasps.append(s.T_world_grasp)
     return torch.from_numpy(np.stack(clouds)), targets(np.concatenate(dbar), np.concatenate(grasps))
@@ -68,9 +70,14 @@ def evaluate(net: FieldNet, clouds: torch.Tensor, target: dict[str, torch.Tensor
 
 def train(sets: GraspSets, out: Path, config: TrainConfig = TrainConfig(), net_config: FieldNetConfig = FieldNetConfig(),
           progress: Callable[[int, float, float], None] | None = None) -> dict:
-    """Train, keep the checkpoint of the best validation loss at `out`, plot the losses beside it."""
+    """Train on the build's training split, keep the checkpoint of the best loss on its validation
+    split at `out`, plot the losses beside it."""
     torch.manual_seed(config.seed)
-    training, validation = split(sets.object_ids, config.validation_fraction, config.seed)
+    recorded = sets.split()
+    training, validation = ([i for i in recorded.side(side) if i in sets.object_ids] for side in ("training", "validation"))
+    if not training or not validation:
+        raise ConfigError(f"{sets.url}: {len(training)} training and {len(validation)} validation objects with references "
+                          "in its split; the field network needs one or more of each")
     train_x, train_y = samples(sets, training, config.states, config.seed)
     val_x, val_y = samples(sets, validation, config.states, config.seed + 1)
     net = FieldNet(net_config)
@@ -78,7 +85,7 @@ def train(sets: GraspSets, out: Path, config: TrainConfig = TrainConfig(), net_c
     generator = torch.Generator().manual_seed(config.seed)
     history: dict[str, list[float]] = {"train": [], "validation": []}
     best = float("inf")
-    meta = {"task": "field", "graspsets": sets.url, "config": asdict(config), "net": net_config.to_dict(), "training_objects": training,
+    meta = {"task": "field", "graspsets": sets.url, "config": asdict(config), "net": net_config.to_dict(), "split": recorded.to_dict(), "training_objects": training,
             "validation_objects": validation, "shards": {s["path"]: s["sha256"] for s in sets.shards}}
     for epoch in range(config.epochs):
         net.train()
@@ -102,7 +109,11 @@ def train(sets: GraspSets, out: Path, config: TrainConfig = TrainConfig(), net_c
 
 
 def load(checkpoint: Path) -> tuple[FieldNet, dict]:
-    data = torch.load(checkpoint, weights_only=True)
-    net = FieldNet(FieldNetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["net"].items()}))
-    net.load_state_dict(data["state_dict"])
+    """The trained network and the checkpoint's contents; ConfigError when it is not one."""
+    try:
+        data = torch.load(checkpoint, weights_only=True)
+        net = FieldNet(FieldNetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["net"].items()}))
+        net.load_state_dict(data["state_dict"])
+    except (OSError, EOFError, RuntimeError, ValueError, KeyError, TypeError, pickle.UnpicklingError) as e:
+        raise ConfigError(f"{checkpoint}: not a field-network checkpoint ({e})") from e
     return net.eval(), data

@@ -1,13 +1,15 @@
-"""Atomic file writes and content hashes: a reader never sees a half-written file."""
+"""Atomic file writes, content hashes and the download cache: a reader never sees a half-written file."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -31,21 +33,36 @@ def canonical_json(obj) -> str:
     return json.dumps(obj, sort_keys=True, indent=2, separators=(",", ": ")) + "\n"
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write to a temporary file in the same folder, fsync, then rename over `path`."""
+def default_cache_dir() -> Path:
+    """`$GOMP_DATA_CACHE`, else `~/.cache/gomp-data`: downloads survive across builds."""
+    env = os.environ.get("GOMP_DATA_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "gomp-data"
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
+    """A temporary path in `path`'s folder for the block to write (named `.<name>.*<suffix>`, for
+    writers that pick a format by extension); when the block ends, the file is fsynced, made
+    readable by all (mkstemp makes it owner-only; artifacts are meant to be shared) and renamed
+    over `path`. When the block raises, the temporary file is removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
     try:
-        os.fchmod(fd, 0o644)  # mkstemp makes files owner-only; artifacts are meant to be shared
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
+        yield Path(tmp)
+        with open(tmp, "rb") as f:
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

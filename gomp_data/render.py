@@ -7,8 +7,8 @@ solids MuJoCo simulated, flat-shaded from one light; the gripper from the collis
 
 from __future__ import annotations
 
+import io
 import math
-import posixpath
 from pathlib import Path
 
 import matplotlib
@@ -80,12 +80,10 @@ def _grasp_width(record: dict, i: int) -> float:
     return float(np.ptp(near[:, 0])) if len(near) > 1 else MAX_OPENING
 
 
-def render_object(record: dict, root: str, fs, path: Path) -> None:
-    """One PNG: the object in each of its references on the table, with the top-down gripper."""
-    hulls = []
-    for rel in record["hulls"]:
-        with fs.open(posixpath.join(root, rel), "rb") as f:
-            hulls.append(trimesh.load(f, file_type="obj", force="mesh", process=False))
+def render_object(record: dict, sets, path: Path) -> None:
+    """One PNG: the object in each of its references on the table, with the top-down gripper
+    (`sets`, the record's `GraspSets`, reads its hulls)."""
+    hulls = [trimesh.load(io.BytesIO(sets.read_bytes(rel)), file_type="obj", force="mesh", process=False) for rel in record["hulls"]]
     count = len(record["ref_T_world_obj"])
     cols = min(count, 5)
     rows = math.ceil(count / cols)

@@ -73,7 +73,10 @@ class RayExecutor:
     at the same paths (a shared filesystem): tasks read meshes and write artifacts there."""
 
     def __init__(self, address: str | None = None, workers: int | None = None) -> None:
-        import ray
+        try:
+            import ray
+        except ImportError as e:
+            raise ConfigError(f"--executor ray needs Ray, an optional part: pip install 'gomp-data[ray]' ({e})") from e
 
         self.ray = ray
         if address and address not in ("auto", "local") and not address.startswith("ray://"):

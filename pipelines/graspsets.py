@@ -6,6 +6,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from gomp_data import __version__
+from gomp_data.grasps.artifacts import GraspSummary
 from gomp_data.shards.writer import Row, write_manifest, write_shards
 
 
@@ -14,9 +15,10 @@ def object_status(outcome) -> dict:
     summaries = {s.stage: s.summary or {} for s in outcome.stages}
     stopped = outcome.stopped_at
     status: dict = {"status": "ok" if stopped is None else stopped.status}
-    if "grasps" in summaries and summaries["grasps"]:
-        g = summaries["grasps"]
-        status |= {"grasps": g["collision_free"], "successes": g["successes"], "success_rate": g["success_rate_collision_free"]}
+    if summaries.get("grasps"):
+        g = GraspSummary.from_dict(summaries["grasps"])
+        status |= {"grasp_sampler": g.sampler, "grasps": g.collision_free, "successes": g.successes,
+                   "success_rate": g.success_rate_collision_free}
     if summaries.get("references"):
         status["references"] = summaries["references"]["kept"]
     if stopped is not None:

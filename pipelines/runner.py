@@ -13,7 +13,7 @@ import os
 import shutil
 import time
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -21,13 +21,15 @@ from gomp_data import __version__
 from gomp_data.datasets import ObjectSource, ObjectSpec
 from gomp_data.errors import ConfigError, GompDataError, ObjectUnavailable, Rejected, SourceError
 from gomp_data.files import atomic_write_json, canonical_json, replace_dir, sha256_bytes, sha256_file
+from gomp_data.seeds import derive_seed
+from gomp_data.splits import SPLIT_FILE, draw_split
 
 from gomp_data.shards.writer import Row
 
 from .executors import Executor
 from .graspsets import write_graspsets
 from .lock import BuildLock
-from .stage import StageContext, cache_key, derive_seed
+from .stage import StageContext, cache_key
 from .stages import STAGES
 
 RECORD_SCHEMA = 1
@@ -244,6 +246,39 @@ def library_versions() -> dict[str, str]:
 Event = Callable[..., None]
 
 
+@dataclass
+class SettledInDriver:
+    """What the driver learns about objects that reach no worker: settled from their records,
+    failed to fetch, or unavailable on the server."""
+
+    outcomes: list[ObjectOutcome] = field(default_factory=list)
+    unavailable: dict[str, str] = field(default_factory=dict)
+
+
+def to_run(source: ObjectSource, entries: list, config: BuildConfig, settled: SettledInDriver, emit: Event) -> Iterator[ObjectSpec]:
+    """Fetch each available entry and yield the objects with a stage to run; the others go into
+    `settled` as they are met (a generator, so fetching overlaps with the workers)."""
+    for entry in entries:
+        if not entry.available:
+            continue
+        report = lambda done, total, i=entry.object_id: emit("download", object_id=i, done=done, total=total)  # noqa: E731
+        try:
+            spec = source.fetch(entry.object_id, progress=report)
+        except ObjectUnavailable as e:
+            settled.unavailable[entry.object_id] = str(e)
+            emit("unavailable", object_id=entry.object_id, reason=str(e))
+            continue
+        except SourceError as e:
+            outcome = ObjectOutcome(entry.object_id, [StageOutcome("fetch", "failed", error=_error(e))])
+        else:
+            outcome = run_object(spec, config, cached_only=True)
+            if outcome is None:
+                yield spec
+                continue
+        settled.outcomes.append(outcome)
+        emit("object", outcome=outcome)
+
+
 def build(
     source: ObjectSource,
     config: BuildConfig,
@@ -253,8 +288,9 @@ def build(
 ) -> list[ObjectOutcome]:
     """Build every available object of `source` (or those in `only`) under the build lock.
 
-    Objects are fetched in the driver (downloads report progress) and handed to the executor as
-    they arrive; an object whose fetch fails is recorded as failed in the `fetch` stage, one the
+    The split of the objects (`gomp_data.splits`) is written first, beside `build.json`. Objects
+    are fetched in the driver (downloads report progress) and handed to the executor as they
+    arrive; an object whose fetch fails is recorded as failed in the `fetch` stage, one the
     server or mirror does not have is reported as unavailable and is not a failure. When the
     `shards` stage is built, the shards and the manifest are written last.
     """
@@ -268,43 +304,21 @@ def build(
         entries = [known[i] for i in only]
     with BuildLock(config.out):
         atomic_write_json(Path(config.out) / "build.json", build_record(source, config))
+        split = draw_split([e.object_id for e in entries if e.available], config.seed)
+        atomic_write_json(Path(config.out) / SPLIT_FILE, split.to_dict())
         emit("start", total=sum(e.available for e in entries), unavailable=[e for e in entries if not e.available])
-        outcomes: list[ObjectOutcome] = []
-        unavailable = {e.object_id: e.reason for e in entries if not e.available}
-
-        def specs():
-            for entry in entries:
-                if not entry.available:
-                    continue
-                try:
-                    yield source.fetch(entry.object_id, progress=lambda done, total, i=entry.object_id: emit("download", object_id=i, done=done, total=total))
-                except ObjectUnavailable as e:
-                    unavailable[entry.object_id] = str(e)
-                    emit("unavailable", object_id=entry.object_id, reason=str(e))
-                except SourceError as e:
-                    failed = ObjectOutcome(entry.object_id, [StageOutcome("fetch", "failed", error=_error(e))])
-                    outcomes.append(failed)
-                    emit("object", outcome=failed)
-
-        def to_run():
-            for spec in specs():
-                cached = run_object(spec, config, cached_only=True)
-                if cached is None:
-                    yield spec
-                else:
-                    outcomes.append(cached)
-                    emit("object", outcome=cached)
-
-        for outcome in executor.map_unordered(run_object, to_run(), config):
-            outcomes.append(outcome)
+        settled = SettledInDriver(unavailable={e.object_id: e.reason for e in entries if not e.available})
+        ran = []
+        for outcome in executor.map_unordered(run_object, to_run(source, entries, config, settled, emit), config):
+            ran.append(outcome)
             emit("object", outcome=outcome)
-        outcomes.sort(key=lambda o: o.object_id)
+        outcomes = sorted(settled.outcomes + ran, key=lambda o: o.object_id)
         if "shards" in config.stages:
             rows = [Row(o.object_id, object_dir(config.out, o.object_id) / "shards",
                         read_record(record_path(config.out, o.object_id, "shards"))["cache_key"]) for o in outcomes if o.ok]
             emit("shards", rows=len(rows))
-            write_graspsets(config.out, build_record(source, config), outcomes, unavailable, rows, config.objects_per_shard,
-                            library_versions())
+            write_graspsets(config.out, build_record(source, config), outcomes, settled.unavailable, rows,
+                            config.objects_per_shard, library_versions())
     return outcomes
 
 

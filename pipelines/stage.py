@@ -37,12 +37,6 @@ class Stage:
     """Writes artifacts into ctx.out_dir and returns a JSON-able summary for the stage record."""
 
 
-def derive_seed(build_seed: int, object_id: str, stage: str) -> int:
-    """Seed for one (object, stage): independent of worker count and execution order."""
-    digest = hashlib.sha256(f"{build_seed}:{object_id}:{stage}".encode()).digest()
-    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
-
-
 def cache_key(stage: Stage, params: dict, seed: int, upstream: dict[str, str]) -> str:
     payload = {"stage": stage.name, "version": stage.version, "params": params, "seed": seed, "upstream": upstream}
     return hashlib.sha256(canonical_json(payload).encode()).hexdigest()

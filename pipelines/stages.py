@@ -5,6 +5,8 @@ from __future__ import annotations
 from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.errors import ConfigError
 from gomp_data.grasps.annotate import AnnotationParams, annotate
+from gomp_data.grasps.artifacts import SAMPLERS
+from gomp_data.grasps.se3dif.checkpoints import DEFAULT, checkpoint_params
 from gomp_data.references.build import ReferenceParams, build_references
 from gomp_data.shards.reader import table_records
 from gomp_data.shards.row import object_row, write_row
@@ -31,17 +33,26 @@ def _run_assets(ctx: StageContext) -> dict:
     }
 
 
+def grasp_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: str = DEFAULT, check: bool = False) -> dict:
+    """The grasps stage's parameters: the sampler, the grasps per object, the trial, and only
+    what the chosen sampler reads (the checkpoint for se3dif, the friction cone for analytic), so
+    that the cache key changes with nothing else. `check` loads the checkpoint first."""
+    if sampler not in SAMPLERS:
+        raise ConfigError(f"grasp sampler {sampler!r}: expected one of {', '.join(SAMPLERS)}")
+    annotation = AnnotationParams(candidates=candidates).to_dict()
+    if sampler == "analytic":
+        return {"sampler": "analytic", **annotation}
+    return {"sampler": "se3dif", "candidates": candidates, "trial": annotation["trial"],
+            "se3dif": checkpoint_params(checkpoint, check=check)}
+
+
 def _run_grasps(ctx: StageContext) -> dict:
     params = dict(ctx.params)
-    sampler = params.pop("sampler", "analytic")
-    if sampler == "se3dif":
-        from gomp_data.grasps.se3dif.synthesize import SynthesisParams, synthesize
+    if params.pop("sampler") == "se3dif":
+        from gomp_data.grasps.se3dif.synthesize import SynthesisParams, synthesize  # torch, only here
 
-        synthesis = {"samples": params.pop("candidates"), "trial": params.pop("trial"), **params.pop("se3dif", {})}
-        return synthesize(ctx.inputs["assets"], ctx.out_dir, SynthesisParams.from_dict(synthesis), seed=ctx.seed)
-    if sampler != "analytic":
-        raise ConfigError(f"grasp sampler {sampler!r} is not available; use 'analytic' or 'se3dif'")
-    params.pop("se3dif", None)
+        synthesis = SynthesisParams.from_dict({"samples": params["candidates"], "trial": params["trial"], **params["se3dif"]})
+        return synthesize(ctx.inputs["assets"], ctx.out_dir, synthesis, seed=ctx.seed)
     return annotate(ctx.inputs["assets"], ctx.out_dir, AnnotationParams.from_dict(params), seed=ctx.seed)
 
 
@@ -58,8 +69,10 @@ def _run_shards(ctx: StageContext) -> dict:
 
 
 ASSETS = Stage(name="assets", version=5, requires=(), run=_run_assets)
-GRASPS = Stage(name="grasps", version=2, requires=("assets",), run=_run_grasps)
-REFERENCES = Stage(name="references", version=2, requires=("assets", "grasps"), run=_run_references)
+GRASPS = Stage(name="grasps", version=3, requires=("assets",), run=_run_grasps)
+"""3: one artifact set and summary for both samplers (the sampler's colliding and failed samples kept)."""
+REFERENCES = Stage(name="references", version=3, requires=("assets", "grasps"), run=_run_references)
+"""3: the rejection's reason as a sentence; drift angles by `poses.rotation_angle`."""
 SHARDS = Stage(name="shards", version=2, requires=("assets", "grasps", "references"), run=_run_shards)
 """The object's shard row; the driver then writes the shards and the manifest from the rows."""
 
@@ -68,5 +81,5 @@ STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS, REFERENCES, SHAR
 
 
 def default_params() -> dict[str, dict]:
-    return {"assets": AssetParams().to_dict(), "grasps": {"sampler": "analytic"} | AnnotationParams().to_dict(),
-            "references": ReferenceParams().to_dict(), "shards": {}}
+    """Every stage's defaults: the design card's build, grasps from the shipped SE(3)-diffusion checkpoint."""
+    return {"assets": AssetParams().to_dict(), "grasps": grasp_params(), "references": ReferenceParams().to_dict(), "shards": {}}

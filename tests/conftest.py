@@ -35,17 +35,17 @@ def ycb_mesh(mirror, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def primitives_build(tmp_path_factory):
-    """make(objects, seed) builds those primitives through every stage, with 80 grasp candidates
-    each (enough for references, quick), and returns the build folder."""
+    """make(objects, seed, sampler) builds those primitives through every stage, with 80 grasps
+    from the sampler each (the shipped SE(3)-diffusion checkpoint by default; enough for
+    references, quick), and returns the build folder."""
     from gomp_data.datasets import open_source
     from gomp_data.pipelines.executors import LocalExecutor
     from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
-    from gomp_data.pipelines.stages import default_params
+    from gomp_data.pipelines.stages import default_params, grasp_params
 
-    def make(objects: list[str], seed: int = 0) -> Path:
+    def make(objects: list[str], seed: int = 0, sampler: str = "se3dif") -> Path:
         out = tmp_path_factory.mktemp("primitives")
-        params = default_params()
-        params["grasps"]["candidates"] = 80
+        params = default_params() | {"grasps": grasp_params(sampler, candidates=80)}
         config = BuildConfig(out=out, stages=resolve_stages(["shards"]), params=params, seed=seed)
         build(open_source("primitives"), config, LocalExecutor(2), only=objects)
         return out

@@ -18,7 +18,7 @@ from gomp_data.assets.repair import load_mesh, manifold_to_trimesh, repair, trim
 from gomp_data.assets.trim import TrimParams, best_slab, sample_in_hull, trim_hull, trim_hulls
 from gomp_data.datasets import primitives
 from gomp_data.errors import MeshError
-from gomp_data.pipelines.stage import derive_seed
+from gomp_data.seeds import derive_seed
 
 
 def write(tmp_path, name, data: bytes):

@@ -1,11 +1,15 @@
-"""The field network trains on a small build (its losses fall, the checkpoint reloads) and is
-evaluated with MuJoCo grasp trials on its held-out object."""
+"""The field network trains on a small build's training split (its losses fall, the checkpoint
+reloads) and is evaluated with MuJoCo grasp trials on the build's test object and on another build."""
 
 from __future__ import annotations
 
+import functools
+import http.server
 import json
+import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -14,15 +18,12 @@ import torch
 
 from scipy.spatial.transform import Rotation
 
-from gomp.eval_field import auroc, choose_epsilon
+from gomp.eval_field import PoseResults, auroc, choose_epsilon, summary, write_report
 from gomp.field_net import FieldNet, grasp_poses, loss, targets
 from gomp.train_field import TrainConfig, load, samples, train
-from gomp_data.training import split
 from gomp_data import shards
-from gomp_data.grasps.annotate import load_assets
-from gomp_data.grasps.trial import GraspTrial
-from gomp_data.gripper import GripperCollider
-from gomp_data.references.build import top_down_trial
+from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
+from gomp_data.splits import draw_split
 
 GOMP = str(Path(sys.executable).with_name("gomp"))
 
@@ -35,15 +36,18 @@ def sets(primitives_build):
 @pytest.fixture(scope="module")
 def trained(sets, tmp_path_factory):
     out = tmp_path_factory.mktemp("field") / "field.pt"
-    config = TrainConfig(states=24, epochs=12, batch_size=16, validation_fraction=0.34, seed=0)
+    config = TrainConfig(states=24, epochs=40, batch_size=16, seed=0)
     return out, train(sets, out, config)
 
 
-def test_split_is_by_object_and_seeded():
-    ids = [f"o{i}" for i in range(10)]
-    training, validation = split(ids, 0.2, seed=4)
-    assert len(validation) == 2 and not set(training) & set(validation) and sorted(training + validation) == ids
-    assert split(ids, 0.2, seed=4) == (training, validation) and split(ids, 0.2, seed=5) != (training, validation)
+def test_split_is_by_object_seeded_and_independent_of_order():
+    ids = [f"o{i}" for i in range(20)]
+    split = draw_split(ids, seed=4)
+    assert (len(split.training), len(split.validation), len(split.test)) == (14, 3, 3)
+    assert split.side("all") == sorted(ids) and len(set(split.training) | set(split.validation) | set(split.test)) == 20
+    assert draw_split(ids[::-1], seed=4) == split and draw_split(ids, seed=5) != split
+    assert draw_split(["a", "b"], 0).test == [] and len(draw_split(["a", "b"], 0).validation) == 1
+    assert draw_split(["a", "b", "c"], 0).side("test") != [] and draw_split(["a"], 0).training == ["a"]
 
 
 def test_rotation_loss_is_the_same_for_a_grasp_and_its_half_turn():
@@ -93,11 +97,12 @@ def test_epsilon_maximises_the_precision_weighted_f_score():
 
 def test_top_down_trial_holds_at_references_and_refuses_fingers_in_the_table_or_object(sets):
     record = sets.record("cracker_box")
-    xml = Path(sets.root) / record["object_xml"]
     T_world_obj = np.asarray(record["ref_T_world_obj"], dtype=np.float64)
     T_world_grasp = np.asarray(record["ref_T_world_grasp"], dtype=np.float64)
-    trial, collider = GraspTrial(xml), GripperCollider(load_assets(xml.parent)[2])
-    T_obj_grasp, held = top_down_trial(trial, collider, T_world_obj, T_world_grasp, clearance=0.005)
+    regrasp = TopDownRegrasp(SimObject(sets.local_assets("cracker_box")), RegraspParams.from_build(sets.manifest["build"]))
+    assert regrasp.params.clearance == 0.005
+    trial, collider = regrasp.trial, regrasp.obj.collider
+    T_obj_grasp, held = regrasp.run(T_world_obj, T_world_grasp)
     assert held.all()
     np.testing.assert_allclose(T_obj_grasp, record["ref_T_obj_grasp"], atol=1e-5)
     # The same grasps with object and hand sunk until the TCP is 2 mm above the table: the trial
@@ -105,12 +110,12 @@ def test_top_down_trial_holds_at_references_and_refuses_fingers_in_the_table_or_
     sink = np.eye(4)[None].repeat(len(T_world_grasp), 0)
     sink[:, 2, 3] = 0.002 - T_world_grasp[:, 2, 3]
     assert trial.run(T_obj_grasp, sink @ T_world_obj).success.all()
-    assert not top_down_trial(trial, collider, sink @ T_world_obj, sink @ T_world_grasp, clearance=0.005)[1].any()
+    assert not regrasp.run(sink @ T_world_obj, sink @ T_world_grasp)[1].any()
     # The same grasps shifted half the stroke along the closing axis: a finger is in the object.
     shift = np.eye(4)
     shift[0, 3] = 0.04
     assert collider.in_collision(T_obj_grasp @ shift).all()
-    assert not top_down_trial(trial, collider, T_world_obj, T_world_grasp @ shift, clearance=0.005)[1].any()
+    assert not regrasp.run(T_world_obj, T_world_grasp @ shift)[1].any()
 
 
 def test_training_lowers_both_losses_and_the_checkpoint_reloads(sets, trained):
@@ -119,7 +124,9 @@ def test_training_lowers_both_losses_and_the_checkpoint_reloads(sets, trained):
     assert min(history["validation"]) < history["validation"][0]
     assert out.is_file() and out.with_suffix(".png").stat().st_size > 5000
     net, meta = load(out)
-    assert meta["validation_objects"] and not set(meta["validation_objects"]) & set(meta["training_objects"])
+    split = sets.split()  # the build's split, as every trainer takes it
+    assert meta["split"] == split.to_dict() and split.test
+    assert meta["training_objects"] == split.training and meta["validation_objects"] == split.validation
     assert meta["graspsets"] == str(Path(sets.root).resolve())
     assert meta["shards"] == {s["path"]: s["sha256"] for s in sets.shards}
     clouds, target = samples(sets, meta["training_objects"], 24, seed=0)
@@ -136,7 +143,12 @@ def test_cli_refuses_an_unknown_task(tmp_path):
     assert result.returncode == 2 and "only 'field'" in result.stderr
 
 
-def test_eval_labels_held_out_poses_with_trials_and_reports_consistently(sets, trained, tmp_path):
+def undefined_or(value: float):
+    """What the report holds for a figure: null where it is undefined (NaN)."""
+    return None if np.isnan(value) else pytest.approx(value)
+
+
+def test_eval_labels_test_poses_with_trials_and_reports_consistently(sets, trained, tmp_path):
     checkpoint, _ = trained
     stem = tmp_path / "report"
     result = subprocess.run([GOMP, "eval", "--checkpoint", str(checkpoint), "--poses", "6", "--perturbed", "6",
@@ -144,23 +156,82 @@ def test_eval_labels_held_out_poses_with_trials_and_reports_consistently(sets, t
     assert result.returncode == 0, result.stderr
     report = json.loads(stem.with_suffix(".json").read_text())
     poses = np.load(stem.with_suffix(".npz"))
-    _, meta = load(checkpoint)
-    assert report["objects"] == meta["validation_objects"] and set(poses["object_id"]) == set(meta["validation_objects"])
+    test_objects = sets.split().test  # by default the objects neither trained nor selected on
+    assert report["split"] == "test" and report["objects"] == test_objects == sorted(set(poses["object_id"]))
     overall, g = report["overall"], poses["graspable"]
     assert overall["poses"] == len(g) > 0 and overall["graspable"] == int(g.sum())
-    below = poses["predicted"] < report["epsilon"]
+    epsilon = report["epsilon"]  # null when no pose is graspable
+    below = poses["predicted"] < (epsilon if epsilon is not None else -np.inf)
     assert overall["below_epsilon"] == int(below.sum())
-    below_rate = g[below].mean() if below.any() else float("nan")
-    assert overall["success_rate_below_epsilon"] == pytest.approx(below_rate, nan_ok=True)
-    assert overall["auroc_predicted"] == pytest.approx(auroc(-poses["predicted"], g), nan_ok=True)
+    assert overall["success_rate_below_epsilon"] == undefined_or(g[below].mean() if below.any() else np.nan)
+    assert overall["auroc_predicted"] == undefined_or(auroc(-poses["predicted"], g))
     assert sorted(np.unique(poses["kind"])) == [0, 1] and report["per_kind"]["perturbed references"]["poses"] == 6
     assert stem.with_suffix(".png").stat().st_size > 5000 and f"{overall['poses']} poses" in result.stdout
+    assert "nan" not in result.stdout.lower()
 
 
-def test_eval_refuses_a_build_without_the_held_out_objects(sets, trained, primitives_build):
+def test_eval_on_another_builds_objects(trained, primitives_build, tmp_path):
+    """`--graspsets OTHER --split all` evaluates on every object of another build; a side of its
+    split with no object is a usage error naming it."""
     checkpoint, _ = trained
-    _, meta = load(checkpoint)
-    other = primitives_build([o for o in sets.object_ids if o not in meta["validation_objects"]], seed=2)
-    result = subprocess.run([GOMP, "eval", "--checkpoint", str(checkpoint), "--graspsets", str(other)],
+    other = primitives_build(["mug", "tissue_pack"], seed=4)
+    run = lambda *a: subprocess.run([GOMP, "eval", "--checkpoint", str(checkpoint), "--graspsets", str(other), "--poses", "4",  # noqa: E731
+                                     "--perturbed", "4", "--out", str(tmp_path / "other"), *a], capture_output=True, text=True)
+    result = run("--split", "all")
+    assert result.returncode == 0, result.stderr
+    report = json.loads((tmp_path / "other.json").read_text())
+    assert report["objects"] == shards.open(str(other)).object_ids and report["split"] == "all"
+    refused = run("--split", "test")  # two objects: one trains, one validates, none is held out for test
+    assert refused.returncode == 2 and "no object with references in its test split" in " ".join(refused.stderr.split())
+
+
+def test_a_report_with_one_class_has_nulls_and_a_picture_without_warnings(tmp_path, recwarn):
+    results = PoseResults(np.array(["a"] * 4), np.zeros(4, dtype=np.int8), np.linspace(0.1, 0.4, 4), np.linspace(0.1, 0.4, 4),
+                          np.zeros(4, dtype=bool))
+    report = {"epsilon": choose_epsilon(results.predicted, results.graspable), "overall": summary(results, 0.1)}
+    write_report(report, results, tmp_path / "r")
+    written = json.loads((tmp_path / "r.json").read_text())
+    assert written["epsilon"] is None and written["overall"]["auroc_predicted"] is None and written["overall"]["poses"] == 4
+    assert (tmp_path / "r.png").stat().st_size > 0 and not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+class Quiet(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, *args) -> None:
+        pass
+
+
+@pytest.fixture
+def served(sets):
+    """The build folder on a loopback HTTP server, as `python -m http.server` serves it (no range requests)."""
+    handler = functools.partial(Quiet, directory=sets.root)
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{server.server_address[1]}/"
+    server.shutdown()
+    server.server_close()
+
+
+def test_training_from_file_and_http_urls_gives_the_local_checkpoint(sets, served, tmp_path):
+    env = os.environ | {"GOMP_DATA_CACHE": str(tmp_path / "cache")}
+    weights = {}
+    for name, url in (("local", sets.root), ("file", Path(sets.root).as_uri()), ("http", served)):
+        out = tmp_path / f"{name}.pt"
+        result = subprocess.run([GOMP, "train", "--graspsets", url, "--out", str(out), "--states", "6", "--epochs", "2"],
+                                capture_output=True, text=True, env=env)
+        assert result.returncode == 0, result.stderr
+        data = torch.load(out, weights_only=True)
+        assert data["graspsets"] == (str(Path(sets.root).resolve()) if name == "local" else url)
+        weights[name] = (data["state_dict"], data["history"], data["training_objects"])
+    for name in ("file", "http"):
+        assert weights[name][1:] == weights["local"][1:], name
+        for key, value in weights["local"][0].items():
+            assert torch.equal(weights[name][0][key], value), (name, key)
+    trained_on = set(weights["http"][2]) | set(torch.load(tmp_path / "http.pt", weights_only=True)["validation_objects"])
+    assert len(list((tmp_path / "cache" / "remote-assets").iterdir())) == len(trained_on)  # fetched over HTTP, once each
+
+
+def test_a_protocol_without_its_package_is_a_usage_error_naming_it(tmp_path):
+    result = subprocess.run([GOMP, "train", "--graspsets", "s3://bucket/build", "--out", str(tmp_path / "x.pt")],
                             capture_output=True, text=True)
-    assert result.returncode == 2 and "lacks the checkpoint's held-out objects" in " ".join(result.stderr.split())
+    assert result.returncode == 2 and "s3fs" in result.stderr and "gomp-data[s3]" in result.stderr and "Traceback" not in result.stderr

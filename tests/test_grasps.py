@@ -8,7 +8,7 @@ import trimesh
 
 from gomp_data.assets.build import build_assets
 from gomp_data.grasps.antipodal import grasp_frames, sample_antipodal
-from gomp_data.grasps.trial import GraspTrial
+from gomp_data.sim import GraspTrial
 from gomp_data.gripper import CONTROL_POINTS, MAX_OPENING, TCP_Z, GripperCollider, collision_boxes, gripper_mesh
 
 

@@ -13,8 +13,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gomp_data.grasps.acronym import read_acronym, write_acronym
-from gomp_data.grasps.annotate import load_assets, load_grasps
+from gomp_data.grasps.artifacts import load_grasps
 from gomp_data.gripper import GripperCollider
+from gomp_data.sim import SimObject
 
 EXE = str(Path(sys.executable).with_name("gomp-data"))
 
@@ -23,7 +24,7 @@ EXE = str(Path(sys.executable).with_name("gomp-data"))
 def built(tmp_path_factory):
     out = tmp_path_factory.mktemp("grasps_build")
     result = subprocess.run([EXE, "build", "--objects", "primitives", "--only", "soda_can,small_cube", "--out", str(out),
-                             "--stages", "grasps", "--grasp-candidates", "60", "--workers", "2"],
+                             "--stages", "grasps", "--grasp-sampler", "analytic", "--grasp-candidates", "60", "--workers", "2"],
                             capture_output=True, text=True, env={"GOMP_DATA_CACHE": str(out / "cache"), "PATH": ""})
     assert result.returncode == 0, result.stdout + result.stderr
     return out
@@ -37,7 +38,7 @@ def test_stage_labels_every_candidate(built):
         assert (~grasps["collision"]).sum() == 60 == summary["collision_free"]
         assert not (grasps["success"] & grasps["collision"]).any()  # colliding candidates are never tried
         assert summary["success_rate_collision_free"] > 0.5
-        _, _, hulls = load_assets(built / "objects" / object_id / "assets")
+        hulls = SimObject(built / "objects" / object_id / "assets").hulls
         assert not GripperCollider(hulls).in_collision(grasps["T_obj_grasp"][grasps["success"]]).any()
         np.testing.assert_array_equal(grasps["score"] > 0, grasps["success"])
 

@@ -13,10 +13,10 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from gomp_data.references.inversion import DEFAULT_HOME, invert_grasps, lowest_gripper_point, nearest_top_down, rest_on_table
+from gomp_data.poses import to_qpos
+from gomp_data.references.inversion import DEFAULT_HOME, invert_grasps
 from gomp_data.references.select import deduplicate, farthest_point, keypoint_distance
-from gomp_data.references.settle import Settler
-from gomp_data.simulation import poses_to_qpos
+from gomp_data.sim import Settler, SimObject, lowest_gripper_point, nearest_top_down, rest_on_table
 
 EXE = str(Path(sys.executable).with_name("gomp-data"))
 
@@ -145,7 +145,7 @@ def test_kept_references_reproduce_at_rest_in_a_fresh_model(reference_build):
         for r in refs:
             T = np.array(r["T_world_obj"])[None]
             mujoco.mj_resetData(model, data)
-            data.qpos[:7] = poses_to_qpos(T)[0] + [0, 0, 0.003, 0, 0, 0, 0]
+            data.qpos[:7] = to_qpos(T)[0] + [0, 0, 0.003, 0, 0, 0, 0]
             for _ in range(1000):
                 mujoco.mj_step(model, data)
             assert np.linalg.norm(data.qpos[:3] - T[0, :3, 3]) < 0.05
@@ -155,10 +155,9 @@ def test_kept_references_reproduce_at_rest_in_a_fresh_model(reference_build):
 def test_reference_grasps_leave_the_open_gripper_clear_of_the_object(reference_build):
     """Turning a grasp to approach straight down at the settled pose can put a finger into the
     object; such a reference is refused, as the annotator refuses a colliding candidate."""
-    from gomp_data.grasps.annotate import load_assets
     from gomp_data.gripper import GripperCollider
 
     for object_id in ("box", "ball", "bottle"):
         refs = references_of(reference_build, object_id)["references"]
-        _, _, hulls = load_assets(reference_build / "objects" / object_id / "assets")
+        hulls = SimObject(reference_build / "objects" / object_id / "assets").hulls
         assert not GripperCollider(hulls).in_collision(np.array([r["T_obj_grasp"] for r in refs])).any()

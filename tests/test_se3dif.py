@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from gomp_data.grasps.se3dif.evaluate import coverage, emd
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations, so3_exp
+from gomp_data.files import sha256_file
 from gomp_data.grasps.se3dif.model import CONFIGS, GraspDiffusionField, gripper_points, parameter_count
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,19 +82,21 @@ def test_training_lowers_the_held_out_loss_records_its_data_and_resumes(primitiv
     from dataclasses import replace
 
     from gomp_data.errors import ConfigError
-    from gomp_data.files import sha256_file
+    from gomp_data.splits import read_split
     from gomp_data.grasps.se3dif.train import TrainConfig, load, train
 
-    build = primitives_build(["cracker_box", "small_cube", "soda_can", "tissue_pack"], seed=1)
+    build = primitives_build(["cracker_box", "small_cube", "soda_can", "tissue_pack"], seed=1, sampler="analytic")
     out = tmp_path / "sampler.pt"
-    config = TrainConfig(steps=150, objects_per_step=4, grasps_per_object=16, validate_every=50, validation_fraction=0.25)
+    config = TrainConfig(steps=150, objects_per_step=4, grasps_per_object=16, validate_every=50)
     history = train(build, out, config)
     assert history["step"] == [50, 100, 150]
     assert history["validation"][-1] < history["validation"][0]
     net, meta = load(out)
     averaged, trained = meta["state_dict"], meta["trained_state_dict"]
     assert not torch.equal(averaged["energy_net.0.weight"], trained["energy_net.0.weight"])
-    assert len(meta["validation_objects"]) == 1 and not set(meta["validation_objects"]) & set(meta["training_objects"])
+    split = read_split(build)  # the build's split, as every trainer takes it
+    assert meta["split"] == split.to_dict() and len(split.test) == 1
+    assert meta["training_objects"] == split.training and meta["validation_objects"] == split.validation
     for object_id, hashes in meta["data"].items():
         assert hashes["success.npy"] == sha256_file(build / "objects" / object_id / "grasps" / "success.npy")
     assert out.with_suffix(".png").stat().st_size > 0
@@ -132,12 +135,10 @@ def ycb_assets(mirror, tmp_path_factory):
 
 
 def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_model(ycb_assets):
-    from gomp_data.grasps.annotate import load_assets
+    from gomp_data.grasps.labels import check_grasps
     from gomp_data.grasps.se3dif.data import surface_cloud
-    from gomp_data.grasps.annotate import check_grasps
-    from gomp_data.grasps.trial import TrialParams
-    from gomp_data.gripper import GripperCollider
     from gomp_data.grasps.se3dif.sample import sample_grasps
+    from gomp_data.sim import SimObject, TrialParams
     from gomp_data.grasps.se3dif.train import load
 
     out, chosen = ycb_assets
@@ -146,37 +147,34 @@ def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_mod
     untrained = GraspDiffusionField(trained.config).eval()
     assert meta["history"]["validation"][-1] < meta["history"]["validation"][0]
     for object_id in chosen:  # one training object, one it never saw
-        assets = out / "objects" / object_id / "assets"
-        _, mesh, hulls = load_assets(assets)
-        collider = GripperCollider(hulls)
-        cloud = surface_cloud(mesh, np.random.default_rng(0))
+        obj = SimObject(out / "objects" / object_id / "assets")
+        cloud = surface_cloud(obj.mesh, np.random.default_rng(0))
         rates = {}
         for name, net in (("trained", trained), ("untrained", untrained)):
             grasps = sample_grasps(net, cloud, 48, seed=0)
-            rates[name] = float(check_grasps(assets / "object.xml", collider, grasps, TrialParams())["success"].mean())
+            rates[name] = float(check_grasps(obj.xml, obj.collider, grasps, TrialParams())["success"].mean())
         assert rates["trained"] >= 0.5 and rates["untrained"] <= 0.1, (object_id, rates)
 
 
 def test_the_cloud_collision_check_agrees_with_the_annotators_fcl_check(ycb_assets):
-    from gomp_data.grasps.annotate import load_assets
     from gomp_data.grasps.se3dif.data import surface_cloud
     from gomp_data.grasps.se3dif.evaluate import random_poses
     from gomp_data.grasps.se3dif.sample import hand_holds_points
-    from gomp_data.gripper import GripperCollider
+    from gomp_data.sim import SimObject
 
     out, chosen = ycb_assets
     for object_id in chosen:
-        _, mesh, hulls = load_assets(out / "objects" / object_id / "assets")
+        obj = SimObject(out / "objects" / object_id / "assets")
         rng = np.random.default_rng(0)
-        poses = random_poses(mesh, 400, rng)
-        collides = GripperCollider(hulls).in_collision(poses)
-        held = hand_holds_points(poses, surface_cloud(mesh, rng)[:, :3])
+        poses = random_poses(obj.mesh, 400, rng)
+        collides = obj.collider.in_collision(poses)
+        held = hand_holds_points(poses, surface_cloud(obj.mesh, rng)[:, :3])
         assert 0.2 < collides.mean() < 0.9, object_id  # both outcomes are well represented
         assert not (held & ~collides).any(), object_id  # a cloud point in the hand is a collision
         assert (held == collides).mean() >= 0.95, (object_id, (held == collides).mean())
 
 
-def test_cli_samples_a_mesh_and_the_grasps_stage_keeps_the_successful_samples(ycb_mesh, tmp_path):
+def test_cli_samples_a_mesh_and_the_grasps_stage_labels_every_sample(ycb_mesh, tmp_path):
     mesh = ycb_mesh("011_banana")
     sampled = cli("sampler", "sample", "--checkpoint", str(CHECKPOINT), "--mesh", str(mesh), "-n", "20", "--out", str(tmp_path / "g.npy"))
     assert sampled.returncode == 0, sampled.stderr
@@ -191,12 +189,14 @@ def test_cli_samples_a_mesh_and_the_grasps_stage_keeps_the_successful_samples(yc
     assert built.returncode == 0, built.stdout + built.stderr
     folder = out / "objects" / "cracker_box" / "grasps"
     summary = json.loads((folder / "summary.json").read_text())
-    assert summary["sampler"] == "se3dif" and summary["samples"] == 40
-    success = np.load(folder / "success.npy")
-    assert len(success) == summary["successes"] and success.all() and not np.load(folder / "collision.npy").any()
+    assert summary["sampler"] == "se3dif" and summary["candidates"] == 40 and summary["surface_points_drawn"] is None
+    success, collision = np.load(folder / "success.npy"), np.load(folder / "collision.npy")
+    assert len(success) == len(collision) == 40 and success.sum() == summary["successes"] > 0
+    assert not (success & collision).any()  # colliding samples are never tried
     assert summary["success_rate"] == summary["successes"] / 40
+    assert summary["collision_free"] == int((~collision).sum())
     record = json.loads((out / "objects" / "cracker_box" / "stage-grasps.json").read_text())
-    assert record["params"]["se3dif"]["checkpoint_sha256"]
+    assert record["params"]["se3dif"] == {"checkpoint": "se3dif-compact", "checkpoint_sha256": sha256_file(CHECKPOINT)}
 
 
 def test_cli_eval_writes_the_figures(tmp_path):

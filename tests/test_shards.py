@@ -227,7 +227,7 @@ def test_validate_passes_then_names_a_flipped_byte_and_broken_invariants(built, 
 
     def pose_and_table(a, b):
         poses = np.frombuffer(a["ref_T_world_obj"], "<f4").copy()
-        poses[0] *= 1.5  # scales the rotation's first entry
+        poses[0] += 0.5  # changes the rotation's first entry: no longer orthonormal
         poses[11] -= 1.0  # z translation of the first reference: 1 m under the table
         a["ref_T_world_obj"] = poses.tobytes()
 

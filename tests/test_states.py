@@ -8,6 +8,7 @@ import trimesh
 
 from gomp import states
 from gomp_data import shards
+from gomp_data.sim import SimObject
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,8 @@ def test_a_reference_is_graspable_and_keeps_its_own_grasp(record):
 def test_states_cover_both_sides_of_the_threshold_and_rest_on_the_table(record):
     r, out = record
     mesh = trimesh.load(out / r["mesh_obj"], force="mesh")
-    s = states.object_states(r, out, mesh, resting=60, perturbed=60, rng=np.random.default_rng(0))
+    obj = SimObject(out / "objects" / "cracker_box" / "assets")
+    s = states.object_states(r, obj, resting=60, perturbed=60, rng=np.random.default_rng(0))
     assert len(s.T_world_obj) == len(s.dbar) == len(s.kind) and (s.kind == 1).sum() == 60
     assert (s.kind == 0).sum() >= 50  # most random drops come to rest within 2 s
     assert np.abs(lowest_point(mesh, s.T_world_obj)).max() < 0.004
@@ -40,5 +42,5 @@ def test_states_cover_both_sides_of_the_threshold_and_rest_on_the_table(record):
     # the label's grasp is the nearest reference's, carried by the object to where it is now
     expected = s.T_world_obj @ r["ref_T_obj_grasp"].astype(np.float64)[s.nearest]
     np.testing.assert_allclose(s.T_world_grasp, expected, atol=1e-9)
-    again = states.object_states(r, out, mesh, resting=60, perturbed=60, rng=np.random.default_rng(0))
+    again = states.object_states(r, obj, resting=60, perturbed=60, rng=np.random.default_rng(0))
     np.testing.assert_array_equal(again.T_world_obj, s.T_world_obj)

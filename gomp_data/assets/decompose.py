@@ -228,79 +228,95 @@ def _coacd_parts(mesh: trimesh.Trimesh, threshold: float, params: DecompositionP
     return [p for p in parts if _volume(p) > 1e-12]
 
 
-def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = DecompositionParams(), seed: int = 0) -> Decomposition:
-    """Hulls for a watertight mesh centred anywhere; deterministic for a given seed."""
-    wall = 2.0 * float(mesh.volume) / float(mesh.area)
-    tolerance = min(params.simplify_tolerance, params.simplify_wall_fraction * wall)
-    simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(tolerance))
-    free_volume = params.merge_volume_fraction * float(mesh.volume)
-    distance = fid.SurfaceDistance(mesh, seed=seed)
-    attempts, seconds, overflows = [], [], 0
+class _Search:
+    """One object's search for hulls: the inputs every attempt needs, and the log of attempts
+    (`attempts`, `seconds`) that the kept Decomposition carries into meta.json."""
 
-    def attempt(parts: list[np.ndarray], threshold: float | None, pieces: int, how: str, start: float) -> Decomposition:
+    def __init__(self, mesh: trimesh.Trimesh, params: DecompositionParams, seed: int) -> None:
+        self.mesh, self.params, self.seed = mesh, params, seed
+        wall = 2.0 * float(mesh.volume) / float(mesh.area)
+        tolerance = min(params.simplify_tolerance, params.simplify_wall_fraction * wall)
+        self.simplified = manifold_to_trimesh(trimesh_to_manifold(mesh).simplify(tolerance))
+        self.free_volume = params.merge_volume_fraction * float(mesh.volume)
+        self.distance = fid.SurfaceDistance(mesh, seed=seed)
+        self.attempts: list[dict] = []
+        self.seconds: list[float] = []
+
+    def forget(self) -> None:
+        """Drop the log: the kept result is then measured afresh."""
+        self.attempts.clear()
+        self.seconds.clear()
+
+    def attempt(self, parts: list[np.ndarray], threshold: float | None, pieces: int, how: str, start: float) -> Decomposition:
         """Measure one set of hulls; `how` is "merged", "apart" or "trimmed" (the single hull counts as merged)."""
-        hulls = [trimesh.convex.convex_hull(limit_vertices(p, params.max_hull_vertices)) for p in parts]
-        quality = fid.measure(mesh, hulls, seed=seed, distance=distance, target=params.target)
-        ok = quality.meets(params.target)
+        p = self.params
+        hulls = [trimesh.convex.convex_hull(limit_vertices(part, p.max_hull_vertices)) for part in parts]
+        quality = fid.measure(self.mesh, hulls, seed=self.seed, distance=self.distance, target=p.target)
+        ok = quality.meets(p.target)
         trimmed, apart = how == "trimmed", how == "apart"
-        attempts.append(
-            {"threshold": threshold, "pieces": pieces, "hulls": len(hulls), "trimmed": trimmed, "apart": apart,
-             "meets_target": ok} | quality.to_dict()
-        )
-        seconds.append(time.perf_counter() - start)
-        return Decomposition(hulls, quality, threshold, trimmed, apart, ok, attempts, seconds)
+        self.attempts.append({"threshold": threshold, "pieces": pieces, "hulls": len(hulls), "trimmed": trimmed, "apart": apart,
+                              "meets_target": ok} | quality.to_dict())
+        self.seconds.append(time.perf_counter() - start)
+        return Decomposition(hulls, quality, threshold, trimmed, apart, ok, self.attempts, self.seconds)
 
-    def single_hull(start: float, screen: bool = True) -> Decomposition | None:
+    def single_hull(self, start: float, screen: bool = True) -> Decomposition | None:
         """The convex hull of the whole mesh, or None when its volume alone misses the target: then
         it is recorded by its qhull volume only, and measured at the end only if nothing met the
         target. Measuring its surface costs up to 0.4 s on scans with thousands of hull vertices."""
-        points = np.asarray(mesh.vertices)
-        volume_ratio = _volume(points) / float(mesh.volume)
+        points = np.asarray(self.mesh.vertices)
+        volume_ratio = _volume(points) / float(self.mesh.volume)
         # 1e-3 of margin: the measured union of the reduced hull rounds the qhull volume slightly.
-        if not screen or volume_ratio <= params.target.volume_ratio_max * (1.0 + 1e-3):
-            return attempt([points], None, 1, "merged", start)
-        attempts.append(
-            {"threshold": None, "pieces": 1, "hulls": 1, "trimmed": False, "apart": False, "meets_target": False,
-             "volume_ratio": volume_ratio, "surface_p95": None, "surface_max": None, "samples": 0}
-        )
-        seconds.append(time.perf_counter() - start)
+        if not screen or volume_ratio <= self.params.target.volume_ratio_max * (1.0 + 1e-3):
+            return self.attempt([points], None, 1, "merged", start)
+        self.attempts.append({"threshold": None, "pieces": 1, "hulls": 1, "trimmed": False, "apart": False, "meets_target": False,
+                              "volume_ratio": volume_ratio, "surface_p95": None, "surface_max": None, "samples": 0})
+        self.seconds.append(time.perf_counter() - start)
         return None
 
-    def refinements(parts: list[np.ndarray], threshold: float, start: float) -> Iterator[Decomposition]:
+    def refinements(self, parts: list[np.ndarray], threshold: float, start: float) -> Iterator[Decomposition]:
         """Hulls from one CoACD result, cheapest first: merged; if they miss only on distance, the
         pieces kept apart (merged only where that adds no volume, or down to the budget); then
         trimmed. The caller stops at the first that meets the target."""
-        merged = merge_hulls(parts, params.max_hulls, free_volume)
-        plain = attempt(merged, threshold, len(parts), "merged", start)
+        params, target = self.params, self.params.target
+        merged = merge_hulls(parts, params.max_hulls, self.free_volume)
+        plain = self.attempt(merged, threshold, len(parts), "merged", start)
         yield plain
-        target = params.target
         if not plain.meets_target and target.volume_ratio_min <= plain.fidelity.volume_ratio <= target.volume_ratio_max:
             start = time.perf_counter()
             apart = merge_hulls(parts, params.max_hulls, 0.0)
             if len(apart) > len(merged):
-                yield attempt(apart, threshold, len(parts), "apart", start)
+                yield self.attempt(apart, threshold, len(parts), "apart", start)
         # Trimming gives up containing the mesh, so it comes last: it mends hulls that fill the
         # space beside thin curved walls, or bulge too far, before a finer threshold adds pieces.
         # It only removes volume, so it cannot mend hulls that already hold too little.
         if plain.fidelity.volume_ratio < target.volume_ratio_min:
             return
         start = time.perf_counter()
-        trimmed = trim_hulls(mesh, [h.vertices for h in plain.hulls], params.trim, seed)
+        trimmed = trim_hulls(self.mesh, [h.vertices for h in plain.hulls], params.trim, self.seed)
         if trimmed:
-            yield attempt(trimmed, threshold, len(parts), "trimmed", start)
+            yield self.attempt(trimmed, threshold, len(parts), "trimmed", start)
 
-    best = single_hull(time.perf_counter())
-    screened = best is None
+
+def _closer(candidate: Decomposition, best: Decomposition | None, target: fid.FidelityTarget) -> bool:
+    """Whether `candidate` replaces `best`: it meets the target, or misses it by less."""
+    return best is None or candidate.meets_target or candidate.fidelity.excess(target) < best.fidelity.excess(target)
+
+
+def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = DecompositionParams(), seed: int = 0) -> Decomposition:
+    """Hulls for a watertight mesh centred anywhere; deterministic for a given seed."""
+    search = _Search(mesh, params, seed)
+    best = search.single_hull(time.perf_counter())
+    screened, overflows = best is None, 0
     for threshold in params.thresholds:
         if (best is not None and best.meets_target) or overflows >= params.max_overflows:
             break
         start = time.perf_counter()
-        parts = _coacd_parts(simplified, threshold, params, seed)
+        parts = _coacd_parts(search.simplified, threshold, params, seed)
         overflows += len(parts) > params.max_hulls
         if len(parts) <= 1:
             continue  # one piece is the single hull, seen first (none: every piece was flat)
-        for candidate in refinements(parts, threshold, start):
-            if best is None or candidate.meets_target or candidate.fidelity.excess(params.target) < best.fidelity.excess(params.target):
+        for candidate in search.refinements(parts, threshold, start):
+            if _closer(candidate, best, params.target):
                 best = candidate
             if best.meets_target:
                 break
@@ -308,9 +324,8 @@ def decompose(mesh: trimesh.Trimesh, params: DecompositionParams = Decomposition
         # Nothing met the target: the screened single hull is measured after all, and kept if it
         # comes as close (as it was before any CoACD result could replace it).
         if best is None:
-            attempts.clear()
-            seconds.clear()
-        single = single_hull(time.perf_counter(), screen=False)
+            search.forget()
+        single = search.single_hull(time.perf_counter(), screen=False)
         if best is None or single.fidelity.excess(params.target) <= best.fidelity.excess(params.target):
             best = single
     assert best is not None

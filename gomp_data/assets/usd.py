@@ -7,15 +7,15 @@ approximation, purpose guide so renders do not show them). Z up, metres, kilogra
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import trimesh
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, Vt
 from scipy.spatial.transform import Rotation
+
+from gomp_data.files import atomic_path
 
 _INVALID = re.compile(r"[^A-Za-z0-9_]")
 
@@ -107,19 +107,8 @@ def write_usd(
     inertia: np.ndarray,
 ) -> None:
     """Write `object.usd` (binary crate) to a temporary file beside `path`, then rename it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".usd", dir=path.parent)
-    os.close(fd)
-    try:
-        stage = Usd.Stage.CreateInMemory()
-        build_stage(stage, object_id, mesh, hulls, mass, com, inertia)
-        if not stage.GetRootLayer().Export(tmp, args={"format": "usdc"}):
+    stage = Usd.Stage.CreateInMemory()
+    build_stage(stage, object_id, mesh, hulls, mass, com, inertia)
+    with atomic_path(path, suffix=".usd") as tmp:
+        if not stage.GetRootLayer().Export(str(tmp), args={"format": "usdc"}):
             raise OSError(f"USD could not write {tmp}")
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

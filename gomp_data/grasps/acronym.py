@@ -7,14 +7,16 @@ tensor; we flip them on the way out and back on the way in.
 
 from __future__ import annotations
 
-import os
-import tempfile
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from gomp_data.errors import ConfigError
+from gomp_data.files import atomic_path
+from gomp_data.grasps.artifacts import load_grasps
 from gomp_data.gripper import MAX_OPENING
 
 MOTION = ("closing_linear", "closing_angular", "shaking_linear", "shaking_angular")
@@ -51,31 +53,21 @@ def _motion_key(name: str) -> str:
 
 def write_acronym(path: str | Path, grasps: AcronymGrasps) -> None:
     """Write one ACRONYM-layout file (deflate-compressed), atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w", track_order=True) as f:
-            def put(key, value, **kw):
-                f.create_dataset(key, data=value, track_times=False, **kw)
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+        def put(key, value, **kw):
+            f.create_dataset(key, data=value, track_times=False, **kw)
 
-            put("gripper/type", "panda")
-            put("gripper/configuration", np.array([MAX_OPENING / 2]))
-            put("object/file", grasps.object_file)
-            for key in ("scale", "mass", "density", "friction", "volume"):
-                put(f"object/{key}", float(getattr(grasps, key)))
-            put("object/com", np.asarray(grasps.com, dtype=np.float64))
-            put("object/inertia", _flip_off_diagonal(grasps.inertia))
-            put("grasps/transforms", np.asarray(grasps.transforms, dtype=np.float64), compression="gzip")
-            put("grasps/qualities/flex/object_in_gripper", np.asarray(grasps.object_in_gripper, dtype=np.int64), compression="gzip")
-            for name in MOTION:
-                put(_motion_key(name), np.asarray(grasps.motion[name], dtype=np.float64), compression="gzip")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        put("gripper/type", "panda")
+        put("gripper/configuration", np.array([MAX_OPENING / 2]))
+        put("object/file", grasps.object_file)
+        for key in ("scale", "mass", "density", "friction", "volume"):
+            put(f"object/{key}", float(getattr(grasps, key)))
+        put("object/com", np.asarray(grasps.com, dtype=np.float64))
+        put("object/inertia", _flip_off_diagonal(grasps.inertia))
+        put("grasps/transforms", np.asarray(grasps.transforms, dtype=np.float64), compression="gzip")
+        put("grasps/qualities/flex/object_in_gripper", np.asarray(grasps.object_in_gripper, dtype=np.int64), compression="gzip")
+        for name in MOTION:
+            put(_motion_key(name), np.asarray(grasps.motion[name], dtype=np.float64), compression="gzip")
 
 
 def read_acronym(path: str | Path) -> AcronymGrasps:
@@ -116,3 +108,22 @@ def from_annotation(meta: dict, grasps: dict[str, np.ndarray], friction: float, 
         com=np.asarray(meta["com"]),
         inertia=np.asarray(meta["inertia"]),
     )
+
+
+def export_build(out: str | Path, dest: str | Path) -> list[Path]:
+    """Every object's simulated grasps of a build, as `dest/<object_id>.h5` in ACRONYM's layout
+    (the trial's friction from the stage record, the mesh by its absolute path). ConfigError when
+    the build has no grasps stage done."""
+    folders = sorted(p for p in Path(out).glob("objects/*/grasps") if (p / "summary.json").is_file())
+    if not folders:
+        raise ConfigError(f"{out} has no grasps (run gomp-data build --stages assets,grasps first)")
+    written = []
+    for folder in folders:
+        object_dir = folder.parent
+        meta = json.loads((object_dir / "assets" / "meta.json").read_text())
+        friction = json.loads((object_dir / "stage-grasps.json").read_text())["params"]["trial"]["friction"]
+        mesh_file = str((object_dir / "assets" / "mesh.obj").resolve())
+        path = Path(dest) / f"{object_dir.name}.h5"
+        write_acronym(path, from_annotation(meta, load_grasps(folder), friction, mesh_file))
+        written.append(path)
+    return written

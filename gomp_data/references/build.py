@@ -14,12 +14,14 @@ import numpy as np
 
 from gomp_data.errors import Rejected
 from gomp_data.files import atomic_write_bytes, atomic_write_json, npy_bytes
-from gomp_data.grasps.annotate import load_assets, load_grasps
-from gomp_data.grasps.trial import GraspTrial, TrialParams
+from gomp_data.grasps.artifacts import load_grasps
 from gomp_data.gripper import GripperCollider
-from gomp_data.references.inversion import DEFAULT_HOME, invert_grasps, lowest_gripper_point, nearest_top_down, rest_on_table
+from gomp_data.references.inversion import DEFAULT_HOME, invert_grasps
 from gomp_data.references.select import deduplicate, farthest_point, keypoint_distance
-from gomp_data.references.settle import SettleParams, Settler
+from gomp_data.sim.objects import SimObject
+from gomp_data.sim.regrasp import CLEARANCE, RegraspParams, TopDownRegrasp, lowest_gripper_point
+from gomp_data.sim.settle import SettleParams, Settler, rest_on_table
+from gomp_data.sim.trial import TrialParams
 
 
 class NoReference(Rejected):
@@ -30,8 +32,9 @@ class NoReference(Rejected):
 class ReferenceParams:
     num_references: int = 10
     home: tuple[float, float, float] = DEFAULT_HOME
-    clearance: float = 0.005
-    """Fingertips at least this far above the table (m)."""
+    clearance: float = CLEARANCE
+    """Fingertips at least this far above the table (m); with `trial`, the re-grasp's parameters
+    (`sim.RegraspParams.from_build` reads them back from a build)."""
     pregrasp: float = 0.10
     """Length of the straight approach from above that must be collision-free (m)."""
     approach_step: float = 0.005
@@ -94,44 +97,27 @@ def _best_grasps(labels: dict[str, np.ndarray], limit: int) -> np.ndarray:
 
 def run_checks(assets: Path, grasps: Path, params: ReferenceParams, seed: int) -> Checks:
     """Invert the best grasps, then table check → settling → re-grasp, each on the survivors."""
-    _, mesh, hulls = load_assets(Path(assets))
+    obj = SimObject(assets)
     labels = load_grasps(Path(grasps))
     order = _best_grasps(labels, params.max_candidates)
     G = labels["T_obj_grasp"][order]
     n = len(G)
-    T_ref = rest_on_table(invert_grasps(G, params.home), mesh.vertices)
-    collider = GripperCollider(hulls)
+    T_ref = rest_on_table(invert_grasps(G, params.home), obj.mesh.vertices)
     table_ok = (lowest_gripper_point(T_ref @ G) >= params.clearance) & approach_is_free(
-        collider, G, params.pregrasp, params.approach_step)
+        obj.collider, G, params.pregrasp, params.approach_step)
     checks = Checks(order, T_ref, table_ok, np.tile(np.eye(4), (n, 1, 1)), *(np.full(n, np.nan) for _ in range(4)),
                     np.zeros(n, dtype=bool), G.copy(), np.zeros(n, dtype=bool))
-    xml = Path(assets) / "object.xml"
     idx = np.flatnonzero(table_ok)
     if len(idx):
-        s = Settler(xml, params.settle).settle(T_ref[idx], seed=seed)
+        s = Settler(obj.xml, params.settle).settle(T_ref[idx], seed=seed)
         for name in ("T_world_obj", "drift_m", "drift_rad", "linvel", "angvel", "stable"):
             getattr(checks, name)[idx] = getattr(s, name)
     idx = np.flatnonzero(checks.stable)
     if len(idx):
         settled = checks.T_world_obj[idx]
-        checks.T_obj_grasp[idx], checks.regrasp_ok[idx] = top_down_trial(
-            GraspTrial(xml, params.trial), collider, settled, settled @ G[idx], params.clearance)
+        regrasp = TopDownRegrasp(obj, RegraspParams(params.clearance, params.trial))
+        checks.T_obj_grasp[idx], checks.regrasp_ok[idx] = regrasp.run(settled, settled @ G[idx])
     return checks
-
-
-def top_down_trial(trial: GraspTrial, collider: GripperCollider, T_world_obj: np.ndarray, T_world_grasp: np.ndarray,
-                   clearance: float) -> tuple[np.ndarray, np.ndarray]:
-    """The top-down gripper's try at each object pose, labelled as the annotator labels a grasp:
-    the grasp turned to approach straight down must leave the open gripper clear of the object
-    (turning it can put a finger into a snug object) and hold it in the MuJoCo trial, with the
-    fingertips `clearance` above the table. Returns the grasps in the object frame (N, 4, 4) and
-    whether each passed (N,)."""
-    top_down = nearest_top_down(T_world_grasp)
-    T_obj_grasp = np.linalg.inv(T_world_obj) @ top_down
-    ok = ~collider.in_collision(T_obj_grasp) & (lowest_gripper_point(top_down) >= clearance)
-    idx = np.flatnonzero(ok)  # only these are simulated, as the annotator simulates only free candidates
-    ok[idx] = trial.run(T_obj_grasp[idx], T_world_obj=T_world_obj[idx]).success
-    return T_obj_grasp, ok
 
 
 def select(checks: Checks, keypoints: np.ndarray, params: ReferenceParams) -> tuple[np.ndarray, int]:
@@ -166,7 +152,8 @@ def build_references(assets: Path, grasps: Path, out_dir: Path, params: Referenc
     if counts["candidates"] == 0:
         raise NoReference("no successful grasp to invert: the grasps stage found none (object wider than the stroke?)")
     if counts["regrasp_ok"] == 0:
-        raise NoReference(f"no graspable resting pose: {counts}")
+        raise NoReference(f"no graspable resting pose: {counts['candidates']} candidates, {counts['table_ok']} clear of "
+                          f"the table, {counts['settled']} settled, {counts['regrasp_ok']} re-grasped")
     for name, values in vars(checks).items():
         atomic_write_bytes(Path(out_dir) / "candidates" / f"{name}.npy", npy_bytes(values))
     picked, unique = select(checks, np.asarray(meta["keypoints"]), params)

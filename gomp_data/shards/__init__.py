@@ -5,6 +5,6 @@ torch IterableDataset (imported separately so that the CLI does not load torch).
 """
 
 from gomp_data.shards.reader import GraspSets, ShardError, open
-from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION
+from gomp_data.shards.schema import OBSERVATION_POINTS, SCHEMA, SCHEMA_VERSION
 
-__all__ = ["GraspSets", "SCHEMA", "SCHEMA_VERSION", "ShardError", "open"]
+__all__ = ["GraspSets", "OBSERVATION_POINTS", "SCHEMA", "SCHEMA_VERSION", "ShardError", "open"]

@@ -1,7 +1,10 @@
-"""Read a build's graspable sets from a local folder or any fsspec URL (s3://, gs://, memory://).
+"""Read a build's graspable sets from a local folder or any fsspec URL (http(s)://, s3://, gs://,
+file://, memory://).
 
 Records are dicts of numpy arrays shaped as the schema's field metadata says, built per row
-group by slicing whole columns, so reading costs little more than Parquet decoding.
+group by slicing whole columns, so reading costs little more than Parquet decoding. A record's
+assets (MJCF, mesh, hulls) are files of the build; `local_assets` gives them as a local folder,
+fetched once into the download cache when the build is remote.
 """
 
 from __future__ import annotations
@@ -10,18 +13,24 @@ import contextlib
 import json
 import os
 import posixpath
+import shutil
+import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
+from fsspec.registry import known_implementations
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gomp_data.errors import GompDataError
+from gomp_data.errors import ConfigError, GompDataError
+from gomp_data.files import default_cache_dir, replace_dir, sha256_file
 from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION, dtype, shape
 from gomp_data.shards.writer import MANIFEST
+from gomp_data.splits import SPLIT_FILE, Split
 
 Record = dict
 
@@ -96,10 +105,9 @@ class GraspSets:
     def __init__(self, url: str, storage_options: dict | None = None) -> None:
         self.url = str(url) if "://" in str(url) else os.path.abspath(url)
         """Where the build is, absolute when local, so a checkpoint can name it."""
-        self.fs, self.root = fsspec.core.url_to_fs(str(url), **(storage_options or {}))
+        self.fs, self.root = filesystem(str(url), storage_options)
         try:
-            with self.fs.open(posixpath.join(self.root, MANIFEST), "rb") as f:
-                self.manifest = json.load(f)
+            self.manifest = json.loads(self.read_bytes(MANIFEST))
         except (OSError, ValueError) as e:
             raise ShardError(f"{url}: no readable {MANIFEST} ({e}); is this a gomp-data build folder?") from e
         version = self.manifest.get("schema_version")
@@ -117,19 +125,22 @@ class GraspSets:
     def __len__(self) -> int:
         return sum(s["rows"] for s in self.shards)
 
+    def read_bytes(self, rel: str) -> bytes:
+        """A file of the build, whole, by its path relative to the build folder. One plain GET on
+        HTTP: `python -m http.server` and other static servers answer no range requests."""
+        return self.fs.cat_file(posixpath.join(self.root, rel))
+
     @contextlib.contextmanager
     def parquet(self, shard: int) -> Iterator[pq.ParquetFile]:
-        """One shard, opened through the filesystem (closed on leaving the block). A local shard
-        is opened by pyarrow itself: reading through a Python file object was 1.2× slower."""
-        path = posixpath.join(self.root, self.shards[shard]["path"])
-        if isinstance(self.fs, LocalFileSystem):
-            with pq.ParquetFile(path) as file:
-                yield file
-            return
-        with self.fs.open(path, "rb") as f:
-            yield pq.ParquetFile(f)
+        """One shard (closed on leaving the block). A local shard is opened by pyarrow itself
+        (reading through a Python file object was 1.2× slower); a remote one is read whole
+        (`read_bytes`; a 64-object YCB shard is 12 MB)."""
+        rel = self.shards[shard]["path"]
+        source = posixpath.join(self.root, rel) if isinstance(self.fs, LocalFileSystem) else pa.BufferReader(self.read_bytes(rel))
+        with pq.ParquetFile(source) as file:
+            yield file
 
-    def units(self) -> list[tuple[int, int]]:
+    def row_groups(self) -> list[tuple[int, int]]:
         """Every (shard, row group): the pieces readers divide among workers."""
         return [(i, g) for i, s in enumerate(self.shards) for g in range(s["row_groups"])]
 
@@ -138,7 +149,7 @@ class GraspSets:
         is read and decoded on a background thread, its columns by pyarrow's own threads, while
         this one is consumed (pyarrow releases the GIL for most of it); that also hides a remote
         filesystem's latency."""
-        units = self.units() if units is None else list(units)
+        units = self.row_groups() if units is None else list(units)
         if not units:
             return
         # The pool is left first (waiting for a read in flight), then the files close.
@@ -179,6 +190,63 @@ class GraspSets:
                         return next(table_records(file.read_row_group(group).slice(row, 1)))
                     row -= rows
         raise KeyError(f"{object_id} is not in the shards of {self.root}")
+
+
+    def split(self) -> Split:
+        """The split of the build's objects into training, validation and test (`gomp_data.splits`)."""
+        try:
+            return Split.from_dict(json.loads(self.read_bytes(SPLIT_FILE)))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ShardError(f"{self.url}: no readable {SPLIT_FILE} ({e}); run its gomp-data build command again "
+                             "(with nothing to rebuild it only writes the split)") from e
+
+    def local_assets(self, object_id: str) -> Path:
+        """A local folder with the object's `assets` artifacts (object.xml, mesh.obj, hulls/):
+        the build's own folder when it is local; for a remote build, a copy in the download cache
+        (`remote-assets/<the assets stage's cache key>`), fetched once, each file checked against
+        the sha256 of the stage record."""
+        folder = posixpath.join(self.root, "objects", object_id)
+        if isinstance(self.fs, LocalFileSystem):
+            return Path(folder) / "assets"
+        try:
+            record = json.loads(self.read_bytes(f"objects/{object_id}/stage-assets.json"))
+            cached = default_cache_dir() / "remote-assets" / record["cache_key"]
+            if not cached.is_dir():
+                _fetch_checked(self.fs, posixpath.join(folder, "assets"), record["files"], cached)
+        except (OSError, ValueError, KeyError) as e:
+            raise ShardError(f"{self.url}: the assets of {object_id} cannot be fetched ({e})") from e
+        return cached
+
+
+def _fetch_checked(fs, remote: str, files: dict[str, list], target: Path) -> None:
+    """Copy every file of `files` (relative path → [size, sha256]) from `remote` into a staging
+    folder beside `target`, check each hash, then rename the folder into place."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        for rel, (_, digest) in files.items():
+            (staging / rel).parent.mkdir(parents=True, exist_ok=True)
+            fs.get_file(posixpath.join(remote, rel), str(staging / rel))
+            if sha256_file(staging / rel) != digest:
+                raise ValueError(f"{rel} does not match the sha256 of its stage record")
+        replace_dir(staging, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def filesystem(url: str, storage_options: dict | None = None):
+    """fsspec's filesystem and path for `url`; a ConfigError naming the package to install when
+    the protocol needs one that is missing (http(s) ships with this package; s3fs, gcsfs are extras)."""
+    try:
+        return fsspec.core.url_to_fs(url, **(storage_options or {}))
+    except ImportError as e:
+        protocol = fsspec.core.split_protocol(url)[0]
+        hint = known_implementations.get(protocol, {}).get("err", "")
+        extra = {"s3": " (pip install 'gomp-data[s3]')", "gs": " (pip install 'gomp-data[gcs]')", "gcs": " (pip install 'gomp-data[gcs]')"}
+        raise ConfigError(f"{url}: reading {protocol}:// needs a package that is not installed: {hint or e}"
+                          f"{extra.get(protocol, '')}") from e
+    except ValueError as e:
+        raise ConfigError(f"{url}: {e}") from e
 
 
 def open(url: str, storage_options: dict | None = None) -> GraspSets:  # noqa: A001 - the API the issue names

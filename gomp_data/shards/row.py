@@ -15,8 +15,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import trimesh
 
-from gomp_data.grasps.annotate import load_grasps
-from gomp_data.shards.schema import OBSERVATION_POINTS, SCHEMA, SURFACE_POINTS, dtype
+from gomp_data.grasps import artifacts  # the module, not its names: it imports the schema, so the package, then this
+from gomp_data.shards.schema import GRASP_ARRAYS, OBSERVATION_POINTS, REFERENCE_ARRAYS, SCHEMA, SURFACE_POINTS, dtype
 
 ROW_FILE = "row.parquet"
 
@@ -43,8 +43,8 @@ def object_row(assets: Path, grasps: Path, references: Path, rel_root: str, seed
     """The row of one object; `rel_root` is the object's folder relative to the build folder."""
     meta = json.loads((Path(assets) / "meta.json").read_text())
     refs = json.loads((Path(references) / "references.json").read_text())
-    labels = load_grasps(Path(grasps))
-    sampler = json.loads((Path(grasps) / "summary.json").read_text())["sampler"]
+    labels = artifacts.load_grasps(Path(grasps))
+    sampler = artifacts.load_summary(Path(grasps)).sampler
     mesh = trimesh.load(Path(assets) / "mesh.obj", force="mesh", process=False)
     free = ~labels["collision"]
     reference = {k: np.asarray([r[k] for r in refs["references"]]) for k in refs["references"][0]}
@@ -64,10 +64,8 @@ def object_row(assets: Path, grasps: Path, references: Path, rel_root: str, seed
         "keypoints": meta["keypoints"],
         **surface_samples(mesh, seed),
         "grasp_sampler": sampler,
-        **{f"grasp_{name}": labels[name][free] for name in ("T_obj_grasp", "width", "success", "score", "closing_linear",
-                                                              "closing_angular", "shaking_linear", "shaking_angular", "final_opening")},
-        **{f"ref_{name}": reference[name] for name in ("T_world_obj", "T_obj_grasp", "T_world_grasp", "drift_m", "drift_rad",
-                                                         "linvel", "angvel", "trial_success")},
+        **{f"grasp_{name}": labels[name][free] for name in GRASP_ARRAYS},
+        **{f"ref_{name}": reference[name] for name in REFERENCE_ARRAYS},
         "home": refs["home"],
         "table_friction": refs["table_friction"],
         "object_xml": f"{rel_root}/assets/object.xml",

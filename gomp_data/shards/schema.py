@@ -71,9 +71,9 @@ FIELDS = [
     _array("surface_points", "f4", SURFACE_POINTS, 3, doc="Area-uniform surface sample, object frame."),
     _array("surface_normals", "f4", SURFACE_POINTS, 3, doc="Outward unit normals of surface_points."),
     _array("observation_points", "f4", OBSERVATION_POINTS, 3, doc="Area-uniform surface sample for policy observations."),
-    _scalar("grasp_sampler", pa.string(), "What proposed the grasps: analytic or diffusion."),
+    _scalar("grasp_sampler", pa.string(), "What proposed the grasps: analytic (antipodal) or se3dif (the diffusion sampler)."),
     _per_item("grasp_T_obj_grasp", "f4", 4, 4, doc="Collision-free grasps, gripper frame in the object frame."),
-    _per_item("grasp_width", "f4", doc="Object width between the contacts (m)."),
+    _per_item("grasp_width", "f4", doc="Object width between the contacts (analytic), or the finger opening the trial ended with (se3dif) (m)."),
     _per_item("grasp_success", "?", doc="The MuJoCo trial held the object through lift and shaking."),
     _per_item("grasp_score", "f4", doc="1 for no slip during shaking, towards 0 with slip; 0 when failed."),
     _per_item("grasp_closing_linear", "f4", doc="Object displacement while closing (m)."),
@@ -100,8 +100,6 @@ FIELDS = [
 SCHEMA = pa.schema(FIELDS, metadata={"gomp_data.schema_version": str(SCHEMA_VERSION)})
 """The schema of every shard (the version is in the schema metadata and the manifest)."""
 
-POSE_COLUMNS = tuple(f.name for f in FIELDS if f.metadata and json.loads(f.metadata.get(b"shape", b"[]"))[-2:] == [4, 4])
-
 
 def shape(field: pa.Field) -> list:
     """The per-row array shape of a column ("grasps" or "references" for the varying length); [] for scalars."""
@@ -111,3 +109,10 @@ def shape(field: pa.Field) -> list:
 def dtype(field: pa.Field) -> np.dtype | None:
     """The numpy dtype of an array stored as bytes; None for other columns."""
     return np.dtype(field.metadata[b"dtype"].decode()) if field.metadata and b"dtype" in field.metadata else None
+
+
+GRASP_ARRAYS = tuple(f.name.removeprefix("grasp_") for f in FIELDS if shape(f)[:1] == ["grasps"])
+"""The per-grasp arrays of a row, named as the grasps stage's artifacts (`grasp_` + name here)."""
+REFERENCE_ARRAYS = tuple(f.name.removeprefix("ref_") for f in FIELDS if shape(f)[:1] == ["references"])
+"""The per-reference arrays of a row, named as in `references.json` (`ref_` + name here)."""
+POSE_COLUMNS = tuple(f.name for f in FIELDS if shape(f)[-2:] == [4, 4])

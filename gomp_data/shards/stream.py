@@ -175,7 +175,7 @@ class GraspSetStream(IterableDataset):
 
     def slot_units(self, slot: int, slots: int, epoch: int) -> list[tuple[int, int]]:
         """The row groups one of `slots` (rank × worker) readers takes in `epoch`."""
-        units = self.sets.units()
+        units = self.sets.row_groups()
         if self.shuffle_buffer:
             order = np.random.default_rng([self.seed, epoch]).permutation(len(units))
             units = [units[i] for i in order]

@@ -46,8 +46,7 @@ def validate(url: str, storage_options: dict | None = None) -> list[str]:
 def _check_shard(sets: GraspSets, shard: dict) -> list[str]:
     path = shard["path"]
     try:
-        with sets.fs.open(posixpath.join(sets.root, path), "rb") as f:
-            data = f.read()
+        data = sets.read_bytes(path)
     except OSError as e:
         return [f"{path}: cannot be read ({e})"]
     problems = []

@@ -11,7 +11,7 @@ import numpy as np
 import trimesh
 
 from gomp_data.files import sha256_file
-from gomp_data.grasps.annotate import load_grasps
+from gomp_data.grasps.artifacts import load_grasps, load_summary
 
 CLOUD_POINTS = 4096
 """Surface points kept per object; each training step reads a random subset."""
@@ -51,11 +51,13 @@ def signed_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
 
 
 def annotated_objects(build: Path, min_successes: int = 1) -> list[str]:
-    """Objects of a build whose grasps stage finished with at least `min_successes` successes."""
+    """Objects of a build whose grasps the analytic annotator labelled, with at least
+    `min_successes` successes (a sampler's own labels are not training data for it)."""
     ids = []
-    for summary in sorted(Path(build).glob("objects/*/grasps/summary.json")):
-        if json.loads(summary.read_text())["successes"] >= min_successes:
-            ids.append(summary.parent.parent.name)
+    for folder in sorted(Path(build).glob("objects/*/grasps")):
+        summary = load_summary(folder)
+        if summary.sampler == "analytic" and summary.successes >= min_successes:
+            ids.append(folder.parent.name)
     return ids
 
 

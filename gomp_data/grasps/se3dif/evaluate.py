@@ -22,13 +22,16 @@ import torch
 import trimesh
 from scipy.optimize import linear_sum_assignment
 
-from gomp_data.grasps.annotate import check_grasps, load_assets, load_grasps
+from gomp_data.errors import ConfigError
+from gomp_data.grasps.artifacts import load_grasps, load_summary
+from gomp_data.grasps.labels import check_grasps
 from gomp_data.grasps.se3dif.data import surface_cloud
 from gomp_data.grasps.se3dif.lie import random_rotations
 from gomp_data.grasps.se3dif.model import GraspDiffusionField
 from gomp_data.grasps.se3dif.sample import sample_grasps
-from gomp_data.grasps.trial import TrialParams
-from gomp_data.gripper import TCP_Z, GripperCollider
+from gomp_data.gripper import TCP_Z
+from gomp_data.sim.objects import SimObject
+from gomp_data.sim.trial import TrialParams
 
 COVERAGE_DISTANCE, COVERAGE_ANGLE = 0.02, np.radians(30.0)
 EMD_SIZE = 500
@@ -85,8 +88,11 @@ def evaluate_object(net: GraspDiffusionField, build: Path, object_id: str, n: in
                     trial: TrialParams = TrialParams()) -> dict:
     """One object's figures: the sampler's, the analytic candidates' and random poses'."""
     folder = Path(build) / "objects" / object_id
-    _, mesh, hulls = load_assets(folder / "assets")
-    collider, xml = GripperCollider(hulls), folder / "assets" / "object.xml"
+    if load_summary(folder / "grasps").sampler != "analytic":
+        raise ConfigError(f"{build}: the grasps of {object_id} are not the analytic annotator's; "
+                          "evaluate against a build made with --grasp-sampler analytic")
+    obj = SimObject(folder / "assets")
+    collider, xml, mesh = obj.collider, obj.xml, obj.mesh
     rng = np.random.default_rng(seed)
     cloud = surface_cloud(mesh, rng)
     start = time.perf_counter()

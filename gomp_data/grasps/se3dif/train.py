@@ -34,7 +34,8 @@ from gomp_data.errors import ConfigError
 from gomp_data.grasps.se3dif.data import ObjectData, annotated_objects, load_object, normalised_cloud
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations
 from gomp_data.grasps.se3dif.model import CONFIGS, GraspDiffusionField, SamplerConfig
-from gomp_data.training import plot_losses, split
+from gomp_data.plots import plot_losses
+from gomp_data.splits import read_split
 
 
 @dataclass(frozen=True)
@@ -50,10 +51,9 @@ class TrainConfig:
     `steps`; a resumed run with more steps recomputes it for its own total."""
     ema_decay: float = 0.999
     sdf_weight: float = 1.0
-    validation_fraction: float = 0.2
     validate_every: int = 200
     min_successes: int = 20
-    """Objects with fewer successful grasps are left out of both splits."""
+    """Objects with fewer successful grasps are left out of training and validation."""
     seed: int = 0
 
 
@@ -137,19 +137,24 @@ def load(checkpoint: Path) -> tuple[GraspDiffusionField, dict]:
         data = torch.load(checkpoint, weights_only=True)
         net = GraspDiffusionField(SamplerConfig.from_dict(data["model"]))
         net.load_state_dict(data["state_dict"])
-    except (OSError, RuntimeError, KeyError, TypeError, pickle.UnpicklingError) as e:
+    except (OSError, EOFError, RuntimeError, ValueError, KeyError, TypeError, pickle.UnpicklingError) as e:
         raise ConfigError(f"{checkpoint}: not a sampler checkpoint ({e})") from e
     return net.eval(), data
 
 
 def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: SamplerConfig = CONFIGS["compact"],
           resume: bool = False, progress: Callable[[int, float, float | None], None] | None = None) -> dict:
-    """Train on the annotated objects of `build` (resuming from `out` when asked); writes the
-    checkpoint at every validation and the loss plot beside it. Returns the history."""
+    """Train on the annotated objects of `build`'s training split, validate on those of its
+    validation split (resuming from `out` when asked); writes the checkpoint at every validation
+    and the loss plot beside it. Returns the history."""
     ids = annotated_objects(build, config.min_successes)
-    if len(ids) < 2:
-        raise ConfigError(f"{build}: {len(ids)} objects with ≥ {config.min_successes} successful grasps; need 2 or more")
-    training, validation = split(ids, config.validation_fraction, config.seed)
+    recorded = read_split(build)
+    training = [i for i in recorded.training if i in ids]
+    validation = [i for i in recorded.validation if i in ids]
+    if not training or not validation:
+        raise ConfigError(f"{build}: {len(training)} training and {len(validation)} validation objects with "
+                          f"≥ {config.min_successes} successful grasps from the analytic annotator; need one or more of each")
+    ids = training + validation
     data = {i: load_object(build, i, object_rng(config.seed, i)) for i in ids}
     objects = {i: normalised(data[i], model.scale) for i in ids}
     torch.manual_seed(config.seed)
@@ -157,8 +162,8 @@ def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: Sa
     average = copy.deepcopy(net).requires_grad_(False)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
     history: dict = {"step": [], "train": [], "validation": [], "seconds": []}
-    meta = {"build": str(Path(build).resolve()), "model": model.to_dict(), "train": asdict(config), "training_objects": training,
-            "validation_objects": validation, "data": {i: data[i].hashes for i in ids}}
+    meta = {"build": str(Path(build).resolve()), "model": model.to_dict(), "train": asdict(config), "split": recorded.to_dict(),
+            "training_objects": training, "validation_objects": validation, "data": {i: data[i].hashes for i in ids}}
     start = 0
     if resume and Path(out).is_file():
         state = torch.load(out, weights_only=True)

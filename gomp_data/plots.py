@@ -1,18 +1,8 @@
-"""What the project's trainers share: object splits and loss plots."""
+"""Loss curves of the project's trainers, as PNG files."""
 
 from __future__ import annotations
 
 from pathlib import Path
-
-import numpy as np
-
-
-def split(object_ids: list[str], fraction: float, seed: int) -> tuple[list[str], list[str]]:
-    """(training, validation) ids: a seeded permutation, at least one validation object."""
-    order = np.random.default_rng(seed).permutation(len(object_ids))
-    held = max(1, int(round(fraction * len(object_ids))))
-    ids = [object_ids[i] for i in order]
-    return sorted(ids[held:]), sorted(ids[:held])
 
 
 def plot_losses(history: dict[str, list[float]], path: Path, title: str, xlabel: str = "epoch",

@@ -1,7 +1,8 @@
-"""MuJoCo settling: drop the object a few millimetres onto a table plane and see where it rests.
+"""MuJoCo settling: drop the object a few millimetres onto the table and see where it rests, and
+random drops for resting poses.
 
-One model per object (the object's MJCF plus a plane at z = 0), all candidates of a batch
-simulated in parallel through `mujoco.rollout` on MuJoCo's threads.
+One model per object (the object's MJCF plus the table plane), all poses of a batch simulated in
+parallel through `mujoco.rollout` on MuJoCo's threads.
 """
 
 from __future__ import annotations
@@ -14,7 +15,10 @@ import mujoco.rollout
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from gomp_data.simulation import poses_to_qpos, qpos_to_poses, thread_data
+from gomp_data.poses import from_qpos, rotation_angle, to_qpos
+from gomp_data.sim.scene import add_table, object_spec
+from gomp_data.success import SUCCESS
+from gomp_data.sim.threads import thread_data
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -28,11 +32,11 @@ class SettleParams:
     equilibrium that a perfect simulation would keep forever) falls over instead of passing."""
     duration: float = 2.0
     timestep: float = 0.002
-    max_drift_m: float = 0.05
-    max_drift_rad: float = np.deg2rad(15.0)
-    max_linvel: float = 0.01
-    max_angvel: float = 0.1
-    """Thresholds of the paper's success test (§5.1)."""
+    max_drift_m: float = SUCCESS.position
+    max_drift_rad: float = SUCCESS.angle
+    max_linvel: float = SUCCESS.linvel
+    max_angvel: float = SUCCESS.angvel
+    """Thresholds of the paper's success test (§5.1): a reference must pass it where it was made."""
     threads: int = 0
 
 
@@ -49,15 +53,17 @@ class Settled:
 
 
 def table_model(object_xml: str | Path, params: SettleParams = SettleParams()) -> mujoco.MjModel:
-    spec = mujoco.MjSpec.from_file(str(object_xml))
-    spec.option.timestep = params.timestep
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
-                            friction=[params.table_friction, 0.005, 0.0001], condim=4)
-    for geom in spec.geoms:
-        if geom.contype and geom.name != "table":
-            geom.condim = 4
+    spec = object_spec(object_xml, params.timestep)
+    add_table(spec, params.table_friction)
     return spec.compile()
+
+
+def rest_on_table(T_world_obj: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Each pose moved along z so the lowest of `vertices` (object frame) is at z = 0."""
+    T = np.array(T_world_obj, dtype=np.float64)
+    z = np.einsum("nj,kj->nk", T[:, 2, :3], vertices) + T[:, 2, 3:4]
+    T[:, 2, 3] -= z.min(axis=1)
+    return T
 
 
 class Settler:
@@ -78,7 +84,7 @@ class Settler:
         states = np.empty((len(start), mujoco.mj_stateSize(m, STATE_SPEC)))
         spin = np.random.default_rng(seed).normal(size=(len(start), 3))
         spin *= p.nudge / np.linalg.norm(spin, axis=1, keepdims=True)
-        for i, q in enumerate(poses_to_qpos(start)):
+        for i, q in enumerate(to_qpos(start)):
             mujoco.mj_resetData(m, d)
             d.qpos[:7] = q
             d.qvel[3:6] = spin[i]
@@ -87,10 +93,22 @@ class Settler:
         traj, _ = mujoco.rollout.rollout(m, self._data, states, nstep=steps)
         final = traj[:, -1]
         qpos, qvel = final[:, 1 : 1 + m.nq], final[:, 1 + m.nq : 1 + m.nq + m.nv]
-        T_end = qpos_to_poses(qpos[:, :7])
+        T_end = from_qpos(qpos[:, :7])
         drift_m = np.linalg.norm(T_end[:, :3, 3] - T_ref[:, :3, 3], axis=1)
-        relative = np.einsum("nji,njk->nik", T_ref[:, :3, :3], T_end[:, :3, :3])
-        drift_rad = Rotation.from_matrix(relative).magnitude()
+        drift_rad = rotation_angle(T_ref[:, :3, :3], T_end[:, :3, :3])
         linvel, angvel = np.linalg.norm(qvel[:, :3], axis=1), np.linalg.norm(qvel[:, 3:6], axis=1)
         stable = (drift_m < p.max_drift_m) & (drift_rad < p.max_drift_rad) & (linvel < p.max_linvel) & (angvel < p.max_angvel)
         return Settled(T_end, drift_m, drift_rad, linvel, angvel, stable)
+
+    def random_drops(self, vertices: np.ndarray, count: int, rng: np.random.Generator,
+                     region: tuple[tuple[float, float], tuple[float, float]]) -> np.ndarray:
+        """Resting poses from `count` uniformly random orientations set on the table at uniform
+        (x, y) in `region` ((x min, x max), (y min, y max)) and let fall: those that came to rest
+        (the success test's speeds) on the table; `vertices` are the object's, object frame."""
+        T = np.tile(np.eye(4), (count, 1, 1))
+        T[:, :3, :3] = Rotation.random(count, random_state=rng).as_matrix()
+        T[:, 0, 3] = rng.uniform(*region[0], count)
+        T[:, 1, 3] = rng.uniform(*region[1], count)
+        settled = self.settle(rest_on_table(T, vertices), seed=int(rng.integers(2**31)))
+        at_rest = SUCCESS.at_rest(settled.linvel, settled.angvel) & (settled.T_world_obj[:, 2, 3] > -0.01)
+        return settled.T_world_obj[at_rest]

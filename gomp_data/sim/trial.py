@@ -23,14 +23,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from gomp_data import gripper
-from gomp_data.simulation import poses_to_qpos, thread_data
+from gomp_data.poses import quaternion_angle, to_qpos
+from gomp_data.sim.scene import FINGER_JOINTS, STIFF_SOLREF, add_hand, collision_geoms, object_spec
+from gomp_data.sim.threads import thread_data
 
-FINGER_JOINTS = ("finger_left", "finger_right")
-STIFF_SOLREF = (0.004, 1.0)
-"""Contact and limit time constant 2·timestep: MuJoCo's default (0.02 s) lets a 70 N finger
-sink centimetres into the object."""
-FINGER_ARMATURE = 0.1
-"""kg reflected through the finger gearing; a bare 20 g finger makes soft constraints softer."""
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
 CHUNK = 256
@@ -57,7 +53,7 @@ class TrialParams:
     solver_iterations: int = 20
     """Newton iterations per step: MuJoCo's 100 gave the same success rate on 400 pitcher trials, 20% slower."""
     threads: int = 0
-    """MuJoCo threads; 0: see `gomp_data.simulation.thread_data`."""
+    """MuJoCo threads; 0: see `gomp_data.sim.threads.thread_data`."""
 
     @property
     def duration(self) -> float:
@@ -77,48 +73,16 @@ class TrialResults:
     """(N,) distance between the finger inner faces at the end (m)."""
 
 
-def _add_hand(spec: mujoco.MjSpec, params: TrialParams) -> None:
-    """The hand as a free body welded to a mocap target, with two force-limited slide fingers."""
-    world = spec.worldbody
-    world.add_body(name="hand_target", mocap=True)
-    hand = world.add_body(name="hand", gravcomp=1.0)  # the arm carries the hand's own weight
-    hand.add_freejoint(name="hand_free")
-    palm, left, right = gripper.collision_boxes(gripper.MAX_OPENING)
-    hand.add_geom(name="palm", type=mujoco.mjtGeom.mjGEOM_BOX, size=[s / 2 for s in palm.size], pos=palm.centre,
-                  mass=gripper.MASS - 0.04)
-    for name, box, sign in (("finger_left", left, 1.0), ("finger_right", right, -1.0)):
-        body = hand.add_body(name=name, pos=[0, 0, 0], gravcomp=1.0)
-        body.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[sign, 0, 0], range=[-gripper.MAX_OPENING / 2, 0],
-                       limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=2.0, armature=FINGER_ARMATURE,
-                       solref_limit=list(STIFF_SOLREF))
-        body.add_geom(name=f"{name}_pad", type=mujoco.mjtGeom.mjGEOM_BOX, size=[s / 2 for s in box.size], pos=box.centre,
-                      mass=0.02, friction=[params.friction, 0.005, 0.0001], condim=4, solref=list(STIFF_SOLREF))
-        act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        kp = 10 * params.grip_force / (gripper.MAX_OPENING / 2)
-        act.set_to_position(kp=kp)
-        act.forcerange = [-params.grip_force, params.grip_force]
-        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        act.ctrlrange = [-gripper.MAX_OPENING / 2, 0]
-    # The Panda's fingers are driven by one mechanism: they move symmetrically.
-    spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGER_JOINTS[0], name2=FINGER_JOINTS[1],
-                      objtype=mujoco.mjtObj.mjOBJ_JOINT, data=[0, 1, 0, 0, 0] + [0] * 7, solref=list(STIFF_SOLREF))
-    spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1="hand", name2="hand_target", objtype=mujoco.mjtObj.mjOBJ_BODY,
-                      solref=list(STIFF_SOLREF))
-
-
 def build_model(object_xml: str | Path, params: TrialParams = TrialParams()) -> mujoco.MjModel:
     """Object (its hulls, mass and inertia from `assets`) plus the hand, compiled once."""
-    spec = mujoco.MjSpec.from_file(str(object_xml))
-    spec.option.timestep = params.timestep
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec = object_spec(object_xml, params.timestep)
     spec.option.iterations = params.solver_iterations
     spec.option.ls_iterations = max(params.solver_iterations // 2, 4)
-    for geom in spec.geoms:
-        if geom.contype:  # the collision hulls
-            geom.friction = [params.friction, 0.005, 0.0001]
-            geom.condim = 4
-            geom.solref = list(STIFF_SOLREF)
-    _add_hand(spec, params)
+    for geom in collision_geoms(spec):
+        geom.friction = [params.friction, 0.005, 0.0001]
+        geom.condim = 4
+        geom.solref = list(STIFF_SOLREF)
+    add_hand(spec, params.friction, params.grip_force)
     return spec.compile()
 
 
@@ -152,7 +116,7 @@ class GraspTrial:
         """Object and hand at their world poses, fingers open."""
         m, d = self.model, self._data[0]
         states = np.empty((len(T_world_obj), mujoco.mj_stateSize(m, STATE_SPEC)))
-        for i, (qo, qg) in enumerate(zip(poses_to_qpos(T_world_obj), poses_to_qpos(T_world_grasp))):
+        for i, (qo, qg) in enumerate(zip(to_qpos(T_world_obj), to_qpos(T_world_grasp))):
             mujoco.mj_resetData(m, d)
             d.qpos[self._object_qpos : self._object_qpos + 7] = qo
             d.qpos[self._hand_qpos : self._hand_qpos + 7] = qg
@@ -178,7 +142,7 @@ class GraspTrial:
         quat = np.empty((n, steps, 4))
         for i in range(n):  # rotation about the gripper's own y axis
             rot = base[i] * Rotation.from_rotvec(np.outer(p.shake_angle * wobble, [0, 1.0, 0]))
-            quat[i] = rot.as_quat()[:, [3, 0, 1, 2]]
+            quat[i] = rot.as_quat(scalar_first=True)
 
         nu = self.model.nu
         # Finger targets sweep from open to closed over most of the closing phase (about 0.18 m/s,
@@ -219,7 +183,7 @@ class GraspTrial:
         rel_pos, rel_quat = _relative_pose(qpos, self._hand_qpos, self._object_qpos)
         close, _, shake = self._phase_steps()
         lin = np.linalg.norm(np.diff(rel_pos, axis=1), axis=2)
-        ang = _angular_steps(rel_quat)
+        ang = quaternion_angle(rel_quat[:, :-1], rel_quat[:, 1:])
         success = np.empty(len(traj), dtype=bool)
         opening = np.empty(len(traj))
         for i in range(len(traj)):
@@ -249,15 +213,9 @@ class GraspTrial:
 def _relative_pose(qpos: np.ndarray, hand: int, obj: int) -> tuple[np.ndarray, np.ndarray]:
     """Object position (N, S, 3) and orientation quaternion (N, S, 4) in the hand frame."""
     n, s = qpos.shape[:2]
-    hand_rot = Rotation.from_quat(qpos[:, :, hand + 3 : hand + 7].reshape(-1, 4)[:, [1, 2, 3, 0]])
-    obj_rot = Rotation.from_quat(qpos[:, :, obj + 3 : obj + 7].reshape(-1, 4)[:, [1, 2, 3, 0]])
+    hand_rot = Rotation.from_quat(qpos[:, :, hand + 3 : hand + 7].reshape(-1, 4), scalar_first=True)
+    obj_rot = Rotation.from_quat(qpos[:, :, obj + 3 : obj + 7].reshape(-1, 4), scalar_first=True)
     delta = (qpos[:, :, obj : obj + 3] - qpos[:, :, hand : hand + 3]).reshape(-1, 3)
     rel_pos = hand_rot.inv().apply(delta).reshape(n, s, 3)
     rel_quat = (hand_rot.inv() * obj_rot).as_quat().reshape(n, s, 4)
     return rel_pos, rel_quat
-
-
-def _angular_steps(rel_quat: np.ndarray) -> np.ndarray:
-    """(N, S-1) rotation angle between consecutive relative orientations."""
-    dots = np.abs(np.einsum("nsi,nsi->ns", rel_quat[:, :-1], rel_quat[:, 1:]))
-    return 2 * np.arccos(np.clip(dots, 0.0, 1.0))
