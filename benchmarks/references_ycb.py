@@ -24,8 +24,9 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from gomp_data.poses import to_qpos
+from gomp_data.poses import from_qpos, rotation_angle, to_qpos
 from gomp_data.sim import Settler, rest_on_table
+from gomp_data.success import SUCCESS
 
 
 def resimulate(xml: Path, refs: list[dict], friction: float) -> list[bool]:
@@ -41,10 +42,10 @@ def resimulate(xml: Path, refs: list[dict], friction: float) -> list[bool]:
         data.qpos[:7] = to_qpos(T[None])[0] + [0, 0, 0.003, 0, 0, 0, 0]
         for _ in range(int(2.0 / model.opt.timestep)):
             mujoco.mj_step(model, data)
-        R = Rotation.from_quat(data.qpos[[4, 5, 6, 3]]).as_matrix()
-        angle = Rotation.from_matrix(T[:3, :3].T @ R).magnitude()
-        ok.append(bool(np.linalg.norm(data.qpos[:3] - T[:3, 3]) < 0.05 and angle < np.deg2rad(15)
-                       and np.linalg.norm(data.qvel[:3]) < 0.01 and np.linalg.norm(data.qvel[3:6]) < 0.1))
+        rested = from_qpos(data.qpos[None, :7])[0]
+        near = (np.linalg.norm(rested[:3, 3] - T[:3, 3]) < SUCCESS.position
+                and rotation_angle(T[:3, :3], rested[:3, :3]) < SUCCESS.angle)
+        ok.append(bool(near and SUCCESS.at_rest(np.linalg.norm(data.qvel[:3]), np.linalg.norm(data.qvel[3:6]))))
     return ok
 
 

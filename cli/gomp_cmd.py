@@ -66,6 +66,7 @@ def eval_(
     from gomp.eval_field import EvalConfig, evaluate_field, write_report
     from gomp.train_field import load
     from gomp_data.errors import GompDataError
+    from gomp_data.splits import Split
 
     _check_task(task)
     if poses + perturbed == 0:
@@ -78,8 +79,10 @@ def eval_(
     if not graspsets:
         raise usage_error(f"{checkpoint} does not name the build it was trained on: pass --graspsets")
     sets = open_sets(graspsets)
-    try:
-        objects = [i for i in sets.split().side(split) if i in sets.object_ids]
+    own = sets.url == meta.get("graspsets")
+    try:  # the checkpoint's own build: the split it recorded; another build: that build's
+        recorded = Split.from_dict(meta["split"]) if own else sets.split()
+        objects = [i for i in recorded.side(split) if i in sets.object_ids]
     except GompDataError as e:
         raise usage_error(str(e))
     if not objects:
@@ -87,13 +90,18 @@ def eval_(
     seen = sorted(set(objects) & set(meta["training_objects"]))
     if seen:
         warn(f"{len(seen)} of the {len(objects)} objects were trained on: {', '.join(seen)}")
-    if graspsets == meta.get("graspsets") and meta["shards"] != {s["path"]: s["sha256"] for s in sets.shards}:
+    if own and meta["shards"] != {s["path"]: s["sha256"] for s in sets.shards}:
         warn("these shards differ from those the checkpoint was trained on")
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
-    with progress() as bar:
-        task_id = bar.add_task(f"{split} objects", total=len(objects))
-        report, results = evaluate_field(net, sets, objects, EvalConfig(poses=poses, perturbed=perturbed, seed=seed),
-                                         progress=lambda object_id: bar.update(task_id, advance=1, description=object_id))
+    try:
+        with progress() as bar:
+            task_id = bar.add_task(f"{split} objects", total=len(objects))
+            report, results = evaluate_field(net, sets, objects, EvalConfig(poses=poses, perturbed=perturbed, seed=seed),
+                                             progress=lambda object_id: bar.update(task_id, advance=1, description=object_id))
+    except GompDataError as e:  # an object's assets that cannot be fetched, say
+        raise usage_error(str(e))
+    if not len(results.graspable):
+        raise usage_error(f"no pose to evaluate: none of the {poses} drops per object came to rest, and --perturbed is 0")
     report["split"] = split
     write_report(report, results, out)
     o = report["overall"]

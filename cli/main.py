@@ -90,16 +90,15 @@ def build(
     from gomp_data.pipelines.executors import make_executor
     from gomp_data.pipelines.runner import BuildConfig, build as run_build, resolve_stages
     from gomp_data.grasps.se3dif.checkpoints import DEFAULT
-    from gomp_data.pipelines.stages import default_params, grasp_params
+    from gomp_data.pipelines.stages import default_params
 
     if units not in ("auto", "m", "cm", "mm"):
         raise usage_error(f"--units {units!r}: expected auto, m, cm or mm")
     if grasp_checkpoint is not None and grasp_sampler != "se3dif":
         raise usage_error(f"--grasp-checkpoint is read by --grasp-sampler se3dif only, not {grasp_sampler}")
     try:
-        params = default_params()
+        params = default_params(grasp_sampler, grasp_candidates, grasp_checkpoint or DEFAULT, check=True)
         params["assets"].update(units=units, density=density)
-        params["grasps"] = grasp_params(grasp_sampler, grasp_candidates, grasp_checkpoint or DEFAULT, check=True)
         source = open_source(objects, ycb_mirror=ycb_mirror)
         params["references"].update(num_references=num_references)
         params["references"]["settle"].update(table_friction=table_friction)

@@ -115,7 +115,7 @@ def evaluate(
     from gomp_data.grasps.se3dif.evaluate import evaluate_object, summarise
     from gomp_data.pipelines.executors import make_executor
     from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
-    from gomp_data.pipelines.stages import default_params, grasp_params
+    from gomp_data.pipelines.stages import default_params
 
     net, meta = _load(checkpoint)
     splits = {"validation": meta["validation_objects"], "training": meta["training_objects"],
@@ -125,7 +125,7 @@ def evaluate(
     ids = [i.strip() for i in only.split(",") if i.strip()] if only else sorted(splits[split])
     try:
         source = open_source(objects, ycb_mirror=ycb_mirror)
-        params = default_params() | {"grasps": grasp_params("analytic")}  # the labels the sampler is measured against
+        params = default_params("analytic")  # the labels the sampler is measured against
         config = BuildConfig(out=out, stages=resolve_stages(["grasps"]), params=params, seed=seed)
         outcomes = build(source, config, make_executor("local", workers, None), only=ids)
     except GompDataError as e:
@@ -139,7 +139,10 @@ def evaluate(
     with progress() as bar:
         task = bar.add_task("objects", total=len(ready))
         for object_id in ready:
-            rows.append(evaluate_object(net, out, object_id, n, seed))
+            try:
+                rows.append(evaluate_object(net, out, object_id, n, seed))
+            except GompDataError as e:
+                raise usage_error(str(e))
             bar.advance(task)
     if not rows:
         raise usage_error("no object could be evaluated")

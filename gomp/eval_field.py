@@ -6,7 +6,7 @@ to rest, and are placed at perturbed references (shifted and turned on the table
 rest): random drops alone are seldom near a reference, which leaves too few graspable poses to
 measure a separation on. The network reads each pose's partial cloud and predicts d̄ and a
 grasp; the pose is graspable when that grasp, executed top-down, passes the tests of a
-reference's re-grasp (`top_down_trial`: the open gripper clear of the object, the annotator's
+reference's re-grasp (`gomp_data.sim.TopDownRegrasp`: the open gripper clear of the object, the annotator's
 MuJoCo trial, the fingertips above the table). The report: the AUROC of −d̄ for that label, ε
 (the threshold of the best F_0.5 score, precision counted twice), the trial's success rate
 below ε, and the histogram of d̄ for the two classes (the paper's figure 6). The true d̄ of each
@@ -42,9 +42,9 @@ EPSILON_SWEEP = (0.05, 0.1, 0.15, 0.2, 0.3, 0.5)
 @dataclass(frozen=True)
 class EvalConfig:
     poses: int = 100
-    """Random orientations dropped per held-out object (those that do not come to rest are dropped)."""
+    """Random orientations dropped per object (those that do not come to rest are dropped)."""
     perturbed: int = 50
-    """Perturbed references per held-out object."""
+    """Perturbed references per object."""
     seed: int = 0
 
 
@@ -58,7 +58,7 @@ class PoseResults:
     true: np.ndarray
     """(N,) d̄ from the object's references."""
     graspable: np.ndarray
-    """(N,) the predicted grasp passed `top_down_trial` (clear of the object, held, above the table)."""
+    """(N,) the predicted grasp passed the top-down re-grasp (clear of the object, held, above the table)."""
 
 
 def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
@@ -154,7 +154,8 @@ def plot_histogram(results: PoseResults, epsilon: float, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4), dpi=90)
-    bins = np.linspace(min(results.predicted.min(), 0.0), results.predicted.max(), 40)
+    d = results.predicted
+    bins = np.linspace(min(d.min(), 0.0), d.max(), 40) if len(d) else np.linspace(0.0, 1.0, 40)
     for mask, name, colour in ((results.graspable, "graspable", "tab:green"), (~results.graspable, "not graspable", "tab:red")):
         if mask.any():  # an empty class has no density
             ax.hist(results.predicted[mask], bins=bins, density=True, alpha=0.6, color=colour, label=f"{name} ({int(mask.sum())} poses)")

@@ -2,9 +2,12 @@
 
 The build writes it beside the manifest (`OUT/split.json`) and every trainer reads it from there
 (the sampler, the field network, the policies), so that all of them hold out the same objects;
-each model records the split it used. Objects are ordered by a hash of (seed, id), the first
-`validation` share held out for validation, the next `test` share for test: the same ids and seed
-give the same split on any machine, whatever order the source lists them in.
+each model records the split it used. Each object's side follows from a hash of (seed, id)
+alone: the first `VALIDATION` of [0, 1) is validation, the next `TEST` test, the rest training.
+So the same id and seed give the same side on any machine, whatever order a source lists the
+objects in and whatever other objects the build has: a later build command that adds objects
+to OUT adds them to the split and moves no object already in it. Only a tiny split is evened
+out (a build of two or more objects holds one out for validation, of three or more one for test).
 """
 
 from __future__ import annotations
@@ -15,11 +18,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from gomp_data.errors import ConfigError
+from gomp_data.files import atomic_write_json
 
 SPLIT_FILE = "split.json"
 SIDES = ("training", "validation", "test")
 VALIDATION, TEST = 0.15, 0.15
-"""Default shares of the objects held out for validation and for test."""
+"""The shares of [0, 1) whose objects are held out for validation and for test."""
 
 
 @dataclass(frozen=True)
@@ -45,22 +49,52 @@ class Split:
         return cls(int(d["seed"]), list(d["training"]), list(d["validation"]), list(d["test"]))
 
 
+def _position(seed: int, object_id: str) -> float:
+    """Where the object falls in [0, 1): the first 8 bytes of sha256("seed:id")."""
+    return int.from_bytes(hashlib.sha256(f"{seed}:{object_id}".encode()).digest()[:8], "big") / 2**64
+
+
+def draw_split(object_ids: list[str], seed: int, previous: Split | None = None) -> Split:
+    """Every id's side by its hash, those of `previous` (same seed) kept as they were; then, if
+    the validation or test side is still empty in a split of at least two or three objects, the
+    training object nearest to it moves there."""
+    sides: dict[str, str] = {}
+    if previous is not None and previous.seed == seed:
+        sides = {i: name for name in SIDES for i in previous.side(name)}
+    for object_id in sorted(set(object_ids) - set(sides)):
+        u = _position(seed, object_id)
+        sides[object_id] = "validation" if u < VALIDATION else "test" if u < VALIDATION + TEST else "training"
+    for name, least in (("validation", 2), ("test", 3)):
+        training = sorted((i for i, s in sides.items() if s == "training"), key=lambda i: _position(seed, i))
+        if len(sides) >= least and name not in sides.values() and len(training) > 1:
+            sides[training[0]] = name
+    return Split(seed, *(sorted(i for i, s in sides.items() if s == name) for name in SIDES))
+
+
+def parse_split(data: bytes, where: str) -> Split:
+    """A split file's contents; ConfigError naming `where` when it is not one."""
+    try:
+        return Split.from_dict(json.loads(data))
+    except (ValueError, KeyError, TypeError) as e:
+        raise ConfigError(f"{where}/{SPLIT_FILE} is not a split ({e})") from e
+
+
 def read_split(build: str | Path) -> Split:
     """The split a local build folder recorded; ConfigError when it has none."""
     path = Path(build) / SPLIT_FILE
     try:
-        return Split.from_dict(json.loads(path.read_text()))
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise ConfigError(f"{build}: no readable {SPLIT_FILE} ({e}); run its gomp-data build command again "
-                          "(with nothing to rebuild it only writes the split)") from e
+        data = path.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{build} has no {SPLIT_FILE}: it was built before builds recorded their split; run its "
+                          "gomp-data build command with this version") from e
+    return parse_split(data, str(build))
 
 
-def draw_split(object_ids: list[str], seed: int, validation: float = VALIDATION, test: float = TEST) -> Split:
-    """Seeded and hash-ordered. With two or more objects at least one is held out for validation,
-    with three or more at least one for test; a single object trains."""
-    order = sorted(set(object_ids), key=lambda i: hashlib.sha256(f"{seed}:{i}".encode()).hexdigest())
-    n = len(order)
-    held_validation = max(1, round(validation * n)) if n >= 2 else 0
-    held_test = max(1, round(test * n)) if n >= 3 else 0
-    return Split(seed, sorted(order[held_validation + held_test:]), sorted(order[:held_validation]),
-                 sorted(order[held_validation:held_validation + held_test]))
+def update_split(build: str | Path, object_ids: list[str], seed: int) -> Split:
+    """Add `object_ids` to the build's split (drawn afresh when it has none, or one of another
+    seed) and write it; no object already in it changes side."""
+    path = Path(build) / SPLIT_FILE
+    previous = read_split(build) if path.is_file() else None
+    split = draw_split(object_ids, seed, previous)
+    atomic_write_json(path, split.to_dict())
+    return split

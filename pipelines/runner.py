@@ -22,7 +22,7 @@ from gomp_data.datasets import ObjectSource, ObjectSpec
 from gomp_data.errors import ConfigError, GompDataError, ObjectUnavailable, Rejected, SourceError
 from gomp_data.files import atomic_write_json, canonical_json, replace_dir, sha256_bytes, sha256_file
 from gomp_data.seeds import derive_seed
-from gomp_data.splits import SPLIT_FILE, draw_split
+from gomp_data.splits import update_split
 
 from gomp_data.shards.writer import Row
 
@@ -288,7 +288,7 @@ def build(
 ) -> list[ObjectOutcome]:
     """Build every available object of `source` (or those in `only`) under the build lock.
 
-    The split of the objects (`gomp_data.splits`) is written first, beside `build.json`. Objects
+    The objects join the build's split first (`gomp_data.splits`, beside `build.json`). Objects
     are fetched in the driver (downloads report progress) and handed to the executor as they
     arrive; an object whose fetch fails is recorded as failed in the `fetch` stage, one the
     server or mirror does not have is reported as unavailable and is not a failure. When the
@@ -304,8 +304,7 @@ def build(
         entries = [known[i] for i in only]
     with BuildLock(config.out):
         atomic_write_json(Path(config.out) / "build.json", build_record(source, config))
-        split = draw_split([e.object_id for e in entries if e.available], config.seed)
-        atomic_write_json(Path(config.out) / SPLIT_FILE, split.to_dict())
+        update_split(config.out, [e.object_id for e in entries if e.available], config.seed)
         emit("start", total=sum(e.available for e in entries), unavailable=[e for e in entries if not e.available])
         settled = SettledInDriver(unavailable={e.object_id: e.reason for e in entries if not e.available})
         ran = []

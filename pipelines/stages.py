@@ -71,8 +71,9 @@ def _run_shards(ctx: StageContext) -> dict:
 ASSETS = Stage(name="assets", version=5, requires=(), run=_run_assets)
 GRASPS = Stage(name="grasps", version=3, requires=("assets",), run=_run_grasps)
 """3: one artifact set and summary for both samplers (the sampler's colliding and failed samples kept)."""
-REFERENCES = Stage(name="references", version=3, requires=("assets", "grasps"), run=_run_references)
-"""3: the rejection's reason as a sentence; drift angles by `poses.rotation_angle`."""
+REFERENCES = Stage(name="references", version=4, requires=("assets", "grasps"), run=_run_references)
+"""3: the rejection's reason as a sentence; drift angles by `poses.rotation_angle`. 4: a settled
+pose whose mesh reaches into the table (where trimmed hulls do not cover it) is not a reference."""
 SHARDS = Stage(name="shards", version=2, requires=("assets", "grasps", "references"), run=_run_shards)
 """The object's shard row; the driver then writes the shards and the manifest from the rows."""
 
@@ -80,6 +81,8 @@ STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS, REFERENCES, SHAR
 """Every stage in pipeline order."""
 
 
-def default_params() -> dict[str, dict]:
-    """Every stage's defaults: the design card's build, grasps from the shipped SE(3)-diffusion checkpoint."""
-    return {"assets": AssetParams().to_dict(), "grasps": grasp_params(), "references": ReferenceParams().to_dict(), "shards": {}}
+def default_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: str = DEFAULT, check: bool = False) -> dict[str, dict]:
+    """Every stage's defaults, the grasps from `grasp_params(sampler, candidates, checkpoint, check)`:
+    by default the design card's build, grasps from the shipped SE(3)-diffusion checkpoint."""
+    return {"assets": AssetParams().to_dict(), "grasps": grasp_params(sampler, candidates, checkpoint, check),
+            "references": ReferenceParams().to_dict(), "shards": {}}

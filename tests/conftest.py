@@ -41,11 +41,11 @@ def primitives_build(tmp_path_factory):
     from gomp_data.datasets import open_source
     from gomp_data.pipelines.executors import LocalExecutor
     from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
-    from gomp_data.pipelines.stages import default_params, grasp_params
+    from gomp_data.pipelines.stages import default_params
 
     def make(objects: list[str], seed: int = 0, sampler: str = "se3dif") -> Path:
         out = tmp_path_factory.mktemp("primitives")
-        params = default_params() | {"grasps": grasp_params(sampler, candidates=80)}
+        params = default_params(sampler, candidates=80)
         config = BuildConfig(out=out, stages=resolve_stages(["shards"]), params=params, seed=seed)
         build(open_source("primitives"), config, LocalExecutor(2), only=objects)
         return out

@@ -100,3 +100,12 @@ def test_a_bad_checkpoint_is_a_usage_error_before_any_object_is_built(kind, tmp_
                  env=os.environ | {"COLUMNS": "1000"})  # one line per message
     assert result.returncode == 2 and str(checkpoint) in result.stderr, result.stdout + result.stderr
     assert "Traceback" not in result.stderr and not (out / "objects").exists()
+
+
+def test_a_checkpoint_changed_after_the_build_named_it_fails_the_object(built, tmp_path):
+    from gomp_data.errors import ConfigError
+    from gomp_data.grasps.se3dif.synthesize import SynthesisParams, synthesize
+
+    params = SynthesisParams("se3dif-compact", "0" * 64, samples=4)
+    with pytest.raises(ConfigError, match="no longer the checkpoint"):
+        synthesize(built / "objects" / "small_cube" / "assets", tmp_path, params)

@@ -40,12 +40,15 @@ def trained(sets, tmp_path_factory):
     return out, train(sets, out, config)
 
 
-def test_split_is_by_object_seeded_and_independent_of_order():
-    ids = [f"o{i}" for i in range(20)]
+def test_split_is_by_object_seeded_and_stable_as_objects_are_added():
+    ids = [f"o{i}" for i in range(400)]
     split = draw_split(ids, seed=4)
-    assert (len(split.training), len(split.validation), len(split.test)) == (14, 3, 3)
-    assert split.side("all") == sorted(ids) and len(set(split.training) | set(split.validation) | set(split.test)) == 20
+    assert split.side("all") == sorted(ids) and len(set(split.training) | set(split.validation) | set(split.test)) == 400
+    assert 0.1 < len(split.validation) / 400 < 0.2 and 0.1 < len(split.test) / 400 < 0.2
     assert draw_split(ids[::-1], seed=4) == split and draw_split(ids, seed=5) != split
+    more = draw_split(ids + [f"new{i}" for i in range(100)], seed=4, previous=draw_split(ids[:50], seed=4))
+    assert all(set(draw_split(ids[:50], seed=4).side(s)) <= set(more.side(s)) for s in ("training", "validation", "test"))
+    assert draw_split(ids[:300], seed=4).side("validation") == [i for i in split.validation if i in ids[:300]]
     assert draw_split(["a", "b"], 0).test == [] and len(draw_split(["a", "b"], 0).validation) == 1
     assert draw_split(["a", "b", "c"], 0).side("test") != [] and draw_split(["a"], 0).training == ["a"]
 
@@ -235,3 +238,15 @@ def test_a_protocol_without_its_package_is_a_usage_error_naming_it(tmp_path):
     result = subprocess.run([GOMP, "train", "--graspsets", "s3://bucket/build", "--out", str(tmp_path / "x.pt")],
                             capture_output=True, text=True)
     assert result.returncode == 2 and "s3fs" in result.stderr and "gomp-data[s3]" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_validate_and_inspect_read_a_build_served_over_http(sets, served, tmp_path):
+    exe = str(Path(sys.executable).with_name("gomp-data"))
+    run = lambda *a: subprocess.run([exe, *a], capture_output=True, text=True)  # noqa: E731
+    assert run("validate", served).returncode == 0
+    shown = json.loads(run("inspect", served, "--json").stdout)
+    assert shown["totals"] == sets.manifest["totals"]
+    rendered = run("inspect", served, "--render", str(tmp_path / "pictures"))
+    assert rendered.returncode == 0 and len(list((tmp_path / "pictures").glob("*.png"))) == len(sets.object_ids) + 1
+    missing = run("inspect", served + "no-such-build/")
+    assert missing.returncode == 2 and "manifest.json" in missing.stderr and "Traceback" not in missing.stderr

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from gomp_data.poses import to_qpos
 from gomp_data.references.inversion import DEFAULT_HOME, invert_grasps
 from gomp_data.references.select import deduplicate, farthest_point, keypoint_distance
-from gomp_data.sim import Settler, SimObject, lowest_gripper_point, nearest_top_down, rest_on_table
+from gomp_data.sim import Settler, SimObject, lowest_gripper_point, lowest_points, nearest_top_down, rest_on_table
 
 EXE = str(Path(sys.executable).with_name("gomp-data"))
 
@@ -161,3 +161,22 @@ def test_reference_grasps_leave_the_open_gripper_clear_of_the_object(reference_b
         refs = references_of(reference_build, object_id)["references"]
         hulls = SimObject(reference_build / "objects" / object_id / "assets").hulls
         assert not GripperCollider(hulls).in_collision(np.array([r["T_obj_grasp"] for r in refs])).any()
+
+
+def test_a_pose_whose_mesh_reaches_into_the_table_is_no_reference(tmp_path):
+    """The hulls rest on the table, but where they do not cover the mesh (trimmed thin walls) the
+    mesh can reach into it: such a pose is not one the object has. Here the cube's mesh is given
+    bars that stick out 1 cm from every face, which no hull covers."""
+    from gomp_data.grasps.annotate import AnnotationParams, annotate
+    from gomp_data.references.build import NoReference, ReferenceParams, build_references
+
+    assets = settle_assets(tmp_path, trimesh.creation.box((0.05, 0.05, 0.05)), "cube")
+    annotate(assets, tmp_path / "grasps", AnnotationParams(candidates=60), seed=0)
+    fine = build_references(assets, tmp_path / "grasps", tmp_path / "refs", ReferenceParams(num_references=3), seed=0)
+    assert fine["settled"] > 0 and fine["kept"] > 0
+    cube = trimesh.load(assets / "mesh.obj", force="mesh", process=False)
+    fins = [trimesh.creation.box(extents) for extents in ((0.07, 0.005, 0.005), (0.005, 0.07, 0.005), (0.005, 0.005, 0.07))]
+    trimesh.util.concatenate([cube, *fins]).export(assets / "mesh.obj")  # the hulls, object.xml and meta.json are the cube's
+    with pytest.raises(NoReference, match=r"\d+ clear of the table, 0 settled"):
+        build_references(assets, tmp_path / "grasps", tmp_path / "refs2", ReferenceParams(num_references=3), seed=0)
+    assert (lowest_points(np.eye(4)[None], cube.vertices) == cube.vertices[:, 2].min()).all()

@@ -41,7 +41,7 @@ def principal_frame(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     axes = axes * np.sign(pivots)
     if np.linalg.det(axes) < 0:
         axes[:, 2] = -axes[:, 2]
-    x, y, z, w = Rotation.from_matrix(axes).as_quat()
+    w, x, y, z = Rotation.from_matrix(axes).as_quat(scalar_first=True)
     quat = np.array([w, x, y, z])
     return moments, quat if w >= 0 else -quat
 

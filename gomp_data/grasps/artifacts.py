@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gomp_data.errors import ConfigError
 from gomp_data.files import atomic_write_bytes, atomic_write_json, npy_bytes
 from gomp_data.shards.schema import GRASP_ARRAYS
 
@@ -86,4 +87,10 @@ def load_grasps(folder: Path) -> dict[str, np.ndarray]:
 
 
 def load_summary(folder: Path) -> GraspSummary:
-    return GraspSummary.from_dict(json.loads((Path(folder) / "summary.json").read_text()))
+    """The summary of a grasps stage folder; ConfigError when it is missing or of another shape
+    (written before grasps stage version 3: the stage reruns on the next build)."""
+    path = Path(folder) / "summary.json"
+    try:
+        return GraspSummary.from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError, TypeError) as e:
+        raise ConfigError(f"{path}: not a grasps summary of this version ({e}); build again to rerun the grasps stage") from e

@@ -20,7 +20,7 @@ from gomp_data.references.inversion import DEFAULT_HOME, invert_grasps
 from gomp_data.references.select import deduplicate, farthest_point, keypoint_distance
 from gomp_data.sim.objects import SimObject
 from gomp_data.sim.regrasp import CLEARANCE, RegraspParams, TopDownRegrasp, lowest_gripper_point
-from gomp_data.sim.settle import SettleParams, Settler, rest_on_table
+from gomp_data.sim.settle import TABLE_PENETRATION, SettleParams, Settler, lowest_points, rest_on_table
 from gomp_data.sim.trial import TrialParams
 
 
@@ -81,12 +81,14 @@ class Checks:
     linvel: np.ndarray
     angvel: np.ndarray
     stable: np.ndarray
+    on_table: np.ndarray
+    """The mesh, not only the hulls, rests on the table: nowhere more than TABLE_PENETRATION below it."""
     T_obj_grasp: np.ndarray
     regrasp_ok: np.ndarray
 
     def counts(self) -> dict:
         return {"candidates": len(self.grasp_index), "table_ok": int(self.table_ok.sum()),
-                "settled": int(self.stable.sum()), "regrasp_ok": int(self.regrasp_ok.sum())}
+                "settled": int((self.stable & self.on_table).sum()), "regrasp_ok": int(self.regrasp_ok.sum())}
 
 
 def _best_grasps(labels: dict[str, np.ndarray], limit: int) -> np.ndarray:
@@ -96,7 +98,8 @@ def _best_grasps(labels: dict[str, np.ndarray], limit: int) -> np.ndarray:
 
 
 def run_checks(assets: Path, grasps: Path, params: ReferenceParams, seed: int) -> Checks:
-    """Invert the best grasps, then table check → settling → re-grasp, each on the survivors."""
+    """Invert the best grasps, then table check → settling (at rest near where it was put, its mesh
+    on the table) → re-grasp, each on the survivors."""
     obj = SimObject(assets)
     labels = load_grasps(Path(grasps))
     order = _best_grasps(labels, params.max_candidates)
@@ -106,13 +109,14 @@ def run_checks(assets: Path, grasps: Path, params: ReferenceParams, seed: int) -
     table_ok = (lowest_gripper_point(T_ref @ G) >= params.clearance) & approach_is_free(
         obj.collider, G, params.pregrasp, params.approach_step)
     checks = Checks(order, T_ref, table_ok, np.tile(np.eye(4), (n, 1, 1)), *(np.full(n, np.nan) for _ in range(4)),
-                    np.zeros(n, dtype=bool), G.copy(), np.zeros(n, dtype=bool))
+                    np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), G.copy(), np.zeros(n, dtype=bool))
     idx = np.flatnonzero(table_ok)
     if len(idx):
         s = Settler(obj.xml, params.settle).settle(T_ref[idx], seed=seed)
         for name in ("T_world_obj", "drift_m", "drift_rad", "linvel", "angvel", "stable"):
             getattr(checks, name)[idx] = getattr(s, name)
-    idx = np.flatnonzero(checks.stable)
+        checks.on_table[idx] = lowest_points(s.T_world_obj, obj.mesh.vertices) >= -TABLE_PENETRATION
+    idx = np.flatnonzero(checks.stable & checks.on_table)
     if len(idx):
         settled = checks.T_world_obj[idx]
         regrasp = TopDownRegrasp(obj, RegraspParams(params.clearance, params.trial))

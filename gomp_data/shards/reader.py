@@ -27,10 +27,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from gomp_data.errors import ConfigError, GompDataError
-from gomp_data.files import default_cache_dir, replace_dir, sha256_file
-from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION, dtype, shape
-from gomp_data.shards.writer import MANIFEST
-from gomp_data.splits import SPLIT_FILE, Split
+from gomp_data.files import canonical_json, default_cache_dir, replace_dir, sha256_bytes, sha256_file
+from gomp_data.shards.schema import MANIFEST, SCHEMA, SCHEMA_VERSION, dtype, shape
+from gomp_data.splits import SPLIT_FILE, Split, parse_split
 
 Record = dict
 
@@ -106,9 +105,10 @@ class GraspSets:
         self.url = str(url) if "://" in str(url) else os.path.abspath(url)
         """Where the build is, absolute when local, so a checkpoint can name it."""
         self.fs, self.root = filesystem(str(url), storage_options)
+        self._shard_bytes: dict[int, bytes] = {}
         try:
             self.manifest = json.loads(self.read_bytes(MANIFEST))
-        except (OSError, ValueError) as e:
+        except (ShardError, ValueError) as e:
             raise ShardError(f"{url}: no readable {MANIFEST} ({e}); is this a gomp-data build folder?") from e
         version = self.manifest.get("schema_version")
         if version != SCHEMA_VERSION:
@@ -126,19 +126,37 @@ class GraspSets:
         return sum(s["rows"] for s in self.shards)
 
     def read_bytes(self, rel: str) -> bytes:
-        """A file of the build, whole, by its path relative to the build folder. One plain GET on
-        HTTP: `python -m http.server` and other static servers answer no range requests."""
-        return self.fs.cat_file(posixpath.join(self.root, rel))
+        """A file of the build, whole, by its path relative to the build folder; ShardError naming
+        it when it cannot be read. One plain GET over HTTP, where `python -m http.server` and
+        other static servers answer no range requests."""
+        try:
+            return self.fs.cat_file(posixpath.join(self.root, rel))
+        except Exception as e:  # each fsspec backend raises its own (OSError, aiohttp's, botocore's)
+            raise ShardError(f"{self.url}: {rel} cannot be read ({type(e).__name__}: {e})") from e
 
     @contextlib.contextmanager
     def parquet(self, shard: int) -> Iterator[pq.ParquetFile]:
         """One shard (closed on leaving the block). A local shard is opened by pyarrow itself
-        (reading through a Python file object was 1.2× slower); a remote one is read whole
-        (`read_bytes`; a 64-object YCB shard is 12 MB)."""
+        (reading through a Python file object was 1.2× slower); over HTTP the shard is read
+        whole (a 64-object YCB shard is 12 MB), and the last two so read are kept, since
+        `record` opens a shard per object; other filesystems read the ranges pyarrow asks for."""
         rel = self.shards[shard]["path"]
-        source = posixpath.join(self.root, rel) if isinstance(self.fs, LocalFileSystem) else pa.BufferReader(self.read_bytes(rel))
-        with pq.ParquetFile(source) as file:
-            yield file
+        if isinstance(self.fs, LocalFileSystem):
+            with pq.ParquetFile(posixpath.join(self.root, rel)) as file:
+                yield file
+        elif {"http", "https"} & set(self.fs.protocol if isinstance(self.fs.protocol, tuple) else (self.fs.protocol,)):
+            with pq.ParquetFile(pa.BufferReader(self._whole_shard(shard))) as file:
+                yield file
+        else:
+            with self.fs.open(posixpath.join(self.root, rel), "rb") as f, pq.ParquetFile(f) as file:
+                yield file
+
+    def _whole_shard(self, shard: int) -> bytes:
+        if shard not in self._shard_bytes:
+            if len(self._shard_bytes) >= 2:
+                self._shard_bytes.pop(next(iter(self._shard_bytes)))
+            self._shard_bytes[shard] = self.read_bytes(self.shards[shard]["path"])
+        return self._shard_bytes[shard]
 
     def row_groups(self) -> list[tuple[int, int]]:
         """Every (shard, row group): the pieces readers divide among workers."""
@@ -195,25 +213,26 @@ class GraspSets:
     def split(self) -> Split:
         """The split of the build's objects into training, validation and test (`gomp_data.splits`)."""
         try:
-            return Split.from_dict(json.loads(self.read_bytes(SPLIT_FILE)))
-        except (OSError, ValueError, KeyError, TypeError) as e:
-            raise ShardError(f"{self.url}: no readable {SPLIT_FILE} ({e}); run its gomp-data build command again "
-                             "(with nothing to rebuild it only writes the split)") from e
+            data = self.read_bytes(SPLIT_FILE)
+        except ShardError as e:
+            raise ShardError(f"{e}: a build made before builds recorded their split; run its gomp-data build command "
+                             "with this version") from e
+        return parse_split(data, self.url)
 
     def local_assets(self, object_id: str) -> Path:
         """A local folder with the object's `assets` artifacts (object.xml, mesh.obj, hulls/):
         the build's own folder when it is local; for a remote build, a copy in the download cache
-        (`remote-assets/<the assets stage's cache key>`), fetched once, each file checked against
-        the sha256 of the stage record."""
+        (`remote-assets/<sha256 of the assets' file table>`: the files' own hashes name it),
+        fetched once, each file checked against the sha256 of the stage record."""
         folder = posixpath.join(self.root, "objects", object_id)
         if isinstance(self.fs, LocalFileSystem):
             return Path(folder) / "assets"
         try:
-            record = json.loads(self.read_bytes(f"objects/{object_id}/stage-assets.json"))
-            cached = default_cache_dir() / "remote-assets" / record["cache_key"]
+            files = json.loads(self.read_bytes(f"objects/{object_id}/stage-assets.json"))["files"]
+            cached = default_cache_dir() / "remote-assets" / sha256_bytes(canonical_json(files).encode())
             if not cached.is_dir():
-                _fetch_checked(self.fs, posixpath.join(folder, "assets"), record["files"], cached)
-        except (OSError, ValueError, KeyError) as e:
+                _fetch_checked(self.fs, posixpath.join(folder, "assets"), files, cached)
+        except (OSError, ValueError, KeyError, TypeError) as e:
             raise ShardError(f"{self.url}: the assets of {object_id} cannot be fetched ({e})") from e
         return cached
 
@@ -226,7 +245,10 @@ def _fetch_checked(fs, remote: str, files: dict[str, list], target: Path) -> Non
     try:
         for rel, (_, digest) in files.items():
             (staging / rel).parent.mkdir(parents=True, exist_ok=True)
-            fs.get_file(posixpath.join(remote, rel), str(staging / rel))
+            try:
+                fs.get_file(posixpath.join(remote, rel), str(staging / rel))
+            except Exception as e:  # each fsspec backend raises its own
+                raise OSError(f"{rel}: {type(e).__name__}: {e}") from e
             if sha256_file(staging / rel) != digest:
                 raise ValueError(f"{rel} does not match the sha256 of its stage record")
         replace_dir(staging, target)

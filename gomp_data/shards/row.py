@@ -15,7 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import trimesh
 
-from gomp_data.grasps import artifacts  # the module, not its names: it imports the schema, so the package, then this
+from gomp_data.grasps.artifacts import load_grasps, load_summary
 from gomp_data.shards.schema import GRASP_ARRAYS, OBSERVATION_POINTS, REFERENCE_ARRAYS, SCHEMA, SURFACE_POINTS, dtype
 
 ROW_FILE = "row.parquet"
@@ -43,8 +43,8 @@ def object_row(assets: Path, grasps: Path, references: Path, rel_root: str, seed
     """The row of one object; `rel_root` is the object's folder relative to the build folder."""
     meta = json.loads((Path(assets) / "meta.json").read_text())
     refs = json.loads((Path(references) / "references.json").read_text())
-    labels = artifacts.load_grasps(Path(grasps))
-    sampler = artifacts.load_summary(Path(grasps)).sampler
+    labels = load_grasps(Path(grasps))
+    sampler = load_summary(Path(grasps)).sampler
     mesh = trimesh.load(Path(assets) / "mesh.obj", force="mesh", process=False)
     free = ~labels["collision"]
     reference = {k: np.asarray([r[k] for r in refs["references"]]) for k in refs["references"][0]}

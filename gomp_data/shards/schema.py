@@ -17,6 +17,8 @@ import json
 import numpy as np
 import pyarrow as pa
 
+MANIFEST = "manifest.json"
+"""The build's manifest, beside the shards' folder (`writer.write_manifest`)."""
 SCHEMA_VERSION = 2
 """2: sample clouds and per-item arrays as binary (1 stored them as Parquet lists)."""
 SURFACE_POINTS = 1000

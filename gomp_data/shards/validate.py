@@ -19,12 +19,10 @@ import pyarrow.parquet as pq
 
 from gomp_data.shards.reader import GraspSets, item_shape, table_records
 from gomp_data.shards.schema import POSE_COLUMNS, SCHEMA, dtype, shape
+from gomp_data.sim.settle import TABLE_PENETRATION
 
 TOLERANCE = 1e-4
 """Rotation orthonormality and normal length, for float32 values."""
-TABLE_TOLERANCE = 0.003
-"""How far below z = 0 a settled object's surface sample may reach (m): MuJoCo contacts
-penetrate under the object's weight (at most 1.6 mm on the YCB references)."""
 
 
 def validate(url: str, storage_options: dict | None = None) -> list[str]:
@@ -138,7 +136,7 @@ def check_record(record: dict) -> list[str]:
     points = record["surface_points"]
     for i, T in enumerate(record["ref_T_world_obj"]):
         lowest = float((points @ T[:3, :3].T + T[:3, 3])[:, 2].min())
-        if lowest < -TABLE_TOLERANCE:
+        if lowest < -TABLE_PENETRATION:
             problems.append(f"reference {i}: surface {-lowest * 1000:.1f} mm below the table (z < 0)")
     below = np.flatnonzero(record["ref_T_world_grasp"][:, 2, 3] <= 0)
     if below.size:

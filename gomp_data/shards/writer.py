@@ -19,10 +19,9 @@ import pyarrow.parquet as pq
 
 from gomp_data.files import atomic_write_bytes, atomic_write_json, canonical_json, sha256_file
 from gomp_data.shards.row import read_row
-from gomp_data.shards.schema import SCHEMA, SCHEMA_VERSION, dtype
+from gomp_data.shards.schema import MANIFEST, SCHEMA, SCHEMA_VERSION, dtype
 
 SHARD_DIR = "graspsets"
-MANIFEST = "manifest.json"
 ROW_GROUP_SIZE = 32
 """Rows per Parquet row group: the unit readers split across workers and ranks. Decoding a row
 group costs a fixed amount per column (42 of them) besides its bytes: on the YCB shards 32 rows

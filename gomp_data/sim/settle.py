@@ -21,6 +21,10 @@ from gomp_data.success import SUCCESS
 from gomp_data.sim.threads import thread_data
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+TABLE_PENETRATION = 0.003
+"""How far below z = 0 a resting object's mesh may reach (m): MuJoCo's contacts sink under the
+object's weight (at most 1.6 mm on the YCB references). Deeper, the mesh is in the table where
+the hulls are not (trimmed hulls do not contain all of a thin wall): not a pose the object has."""
 
 
 @dataclass(frozen=True)
@@ -58,11 +62,16 @@ def table_model(object_xml: str | Path, params: SettleParams = SettleParams()) -
     return spec.compile()
 
 
+def lowest_points(T_world_obj: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(N,) the lowest z of `vertices` (object frame) at each pose (N, 4, 4)."""
+    T = np.asarray(T_world_obj, dtype=np.float64)
+    return (np.einsum("nj,kj->nk", T[:, 2, :3], vertices) + T[:, 2, 3:4]).min(axis=1, initial=np.inf)
+
+
 def rest_on_table(T_world_obj: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     """Each pose moved along z so the lowest of `vertices` (object frame) is at z = 0."""
     T = np.array(T_world_obj, dtype=np.float64)
-    z = np.einsum("nj,kj->nk", T[:, 2, :3], vertices) + T[:, 2, 3:4]
-    T[:, 2, 3] -= z.min(axis=1)
+    T[:, 2, 3] -= lowest_points(T, vertices)
     return T
 
 
@@ -79,6 +88,8 @@ class Settler:
         compare where it rests."""
         m, d, p = self.model, self._data[0], self.params
         T_ref = np.asarray(T_world_obj, dtype=np.float64).reshape(-1, 4, 4)
+        if not len(T_ref):  # mujoco.rollout crashes on an empty batch
+            return Settled(T_ref.copy(), *(np.zeros(0) for _ in range(4)), np.zeros(0, dtype=bool))
         start = T_ref.copy()
         start[:, 2, 3] += p.drop_height
         states = np.empty((len(start), mujoco.mj_stateSize(m, STATE_SPEC)))
@@ -104,11 +115,13 @@ class Settler:
                      region: tuple[tuple[float, float], tuple[float, float]]) -> np.ndarray:
         """Resting poses from `count` uniformly random orientations set on the table at uniform
         (x, y) in `region` ((x min, x max), (y min, y max)) and let fall: those that came to rest
-        (the success test's speeds) on the table; `vertices` are the object's, object frame."""
+        (the success test's speeds) with the mesh on the table (`TABLE_PENETRATION`); `vertices`
+        are the mesh's, object frame."""
         T = np.tile(np.eye(4), (count, 1, 1))
         T[:, :3, :3] = Rotation.random(count, random_state=rng).as_matrix()
         T[:, 0, 3] = rng.uniform(*region[0], count)
         T[:, 1, 3] = rng.uniform(*region[1], count)
         settled = self.settle(rest_on_table(T, vertices), seed=int(rng.integers(2**31)))
-        at_rest = SUCCESS.at_rest(settled.linvel, settled.angvel) & (settled.T_world_obj[:, 2, 3] > -0.01)
+        on_table = lowest_points(settled.T_world_obj, vertices) >= -TABLE_PENETRATION
+        at_rest = SUCCESS.at_rest(settled.linvel, settled.angvel) & on_table
         return settled.T_world_obj[at_rest]

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gomp_data.errors import ConfigError
+from gomp_data.files import sha256_file
 from gomp_data.grasps.artifacts import summarise, write_grasps
 from gomp_data.grasps.labels import check_grasps
 from gomp_data.grasps.se3dif.checkpoints import resolve
@@ -41,7 +43,10 @@ class SynthesisParams:
 def synthesize(assets: Path, out_dir: Path, params: SynthesisParams, seed: int = 0) -> dict:
     torch.set_num_threads(1)  # one object per worker process
     obj = SimObject(assets)
-    net, _ = load(resolve(params.checkpoint))
+    path = resolve(params.checkpoint)
+    if sha256_file(path) != params.checkpoint_sha256:
+        raise ConfigError(f"{path} is no longer the checkpoint this build names (sha256 {params.checkpoint_sha256[:12]}…)")
+    net, _ = load(path)
     T = sample_grasps(net, surface_cloud(obj.mesh, np.random.default_rng(seed)), params.samples, seed)
     labels = check_grasps(obj.xml, obj.collider, T, params.trial)
     arrays = {"T_obj_grasp": T, **labels, "width": labels["final_opening"], "contacts": np.full((len(T), 2, 3), np.nan)}
