@@ -7,7 +7,8 @@ alone: the first `VALIDATION` of [0, 1) is validation, the next `TEST` test, the
 So the same id and seed give the same side on any machine, whatever order a source lists the
 objects in and whatever other objects the build has: a later build command that adds objects
 to OUT adds them to the split and moves no object already in it. Only a tiny split is evened
-out (a build of two or more objects holds one out for validation, of three or more one for test).
+out (a build of one object trains on it, of two or more holds one out for validation, of three
+or more one for test).
 """
 
 from __future__ import annotations
@@ -54,20 +55,27 @@ def _position(seed: int, object_id: str) -> float:
     return int.from_bytes(hashlib.sha256(f"{seed}:{object_id}".encode()).digest()[:8], "big") / 2**64
 
 
+FILLED_FROM = {"training": 1, "validation": 2, "test": 3}
+"""A side is never empty in a split of at least this many objects."""
+
+
 def draw_split(object_ids: list[str], seed: int, previous: Split | None = None) -> Split:
-    """Every id's side by its hash, those of `previous` (same seed) kept as they were; then, if
-    the validation or test side is still empty in a split of at least two or three objects, the
-    training object nearest to it moves there."""
+    """Every id's side by its hash, those of `previous` (same seed) kept as they were; then a side
+    left empty in a split large enough to fill it (`FILLED_FROM`) takes one object from the side
+    that can best spare one."""
     sides: dict[str, str] = {}
     if previous is not None and previous.seed == seed:
         sides = {i: name for name in SIDES for i in previous.side(name)}
     for object_id in sorted(set(object_ids) - set(sides)):
         u = _position(seed, object_id)
         sides[object_id] = "validation" if u < VALIDATION else "test" if u < VALIDATION + TEST else "training"
-    for name, least in (("validation", 2), ("test", 3)):
-        training = sorted((i for i, s in sides.items() if s == "training"), key=lambda i: _position(seed, i))
-        if len(sides) >= least and name not in sides.values() and len(training) > 1:
-            sides[training[0]] = name
+    for name in SIDES:
+        if len(sides) < FILLED_FROM[name] or name in sides.values():
+            continue
+        spare = {s: list(sides.values()).count(s) - (len(sides) >= FILLED_FROM[s]) for s in SIDES if s != name}
+        donor = max(spare, key=lambda s: (spare[s], -SIDES.index(s)))
+        moved = min((i for i, s in sides.items() if s == donor), key=lambda i: _position(seed, i))
+        sides[moved] = name
     return Split(seed, *(sorted(i for i, s in sides.items() if s == name) for name in SIDES))
 
 

@@ -49,8 +49,10 @@ def test_split_is_by_object_seeded_and_stable_as_objects_are_added():
     more = draw_split(ids + [f"new{i}" for i in range(100)], seed=4, previous=draw_split(ids[:50], seed=4))
     assert all(set(draw_split(ids[:50], seed=4).side(s)) <= set(more.side(s)) for s in ("training", "validation", "test"))
     assert draw_split(ids[:300], seed=4).side("validation") == [i for i in split.validation if i in ids[:300]]
-    assert draw_split(["a", "b"], 0).test == [] and len(draw_split(["a", "b"], 0).validation) == 1
-    assert draw_split(["a", "b", "c"], 0).side("test") != [] and draw_split(["a"], 0).training == ["a"]
+    for n in (1, 2, 3):  # a tiny split still trains on one, validates on one, tests on one, as far as it can
+        for seed in range(20):
+            small = draw_split([f"s{i}" for i in range(n)], seed)
+            assert [len(small.side(s)) > 0 for s in ("training", "validation", "test")] == [True, n >= 2, n >= 3], small
 
 
 def test_rotation_loss_is_the_same_for_a_grasp_and_its_half_turn():
@@ -183,9 +185,11 @@ def test_eval_on_another_builds_objects(trained, primitives_build, tmp_path):
     result = run("--split", "all")
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / "other.json").read_text())
-    assert report["objects"] == shards.open(str(other)).object_ids and report["split"] == "all"
-    refused = run("--split", "test")  # two objects: one trains, one validates, none is held out for test
-    assert refused.returncode == 2 and "no object with references in its test split" in " ".join(refused.stderr.split())
+    other_sets = shards.open(str(other))
+    assert report["objects"] == other_sets.object_ids and report["split"] == "all"
+    empty = next(side for side in ("training", "validation", "test") if not other_sets.split().side(side))  # 2 objects, 3 sides
+    refused = run("--split", empty)
+    assert refused.returncode == 2 and f"no object with references in its {empty} split" in " ".join(refused.stderr.split())
 
 
 def test_a_report_with_one_class_has_nulls_and_a_picture_without_warnings(tmp_path, recwarn):
