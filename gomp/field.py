@@ -7,7 +7,8 @@ bounding-box diagonal L. Objects with fewer references than the batch's G pad `r
 
 Constants the paper gives (appendix, reward table): k1 = 0.3, k2 = 200, β = γ = 0.995,
 w_reach = 0.2, w_manip = 1.0, and the success tolerances of §5.1 (`gomp_data.success`). It gives none for τ, λ, ε
-or K; the defaults here are ours, with the reason beside each.
+or K; the defaults here are ours, with the reason beside each. It gives no success bonus or
+terminal reward either; CORN, whose shaping it follows, adds 1 on success (SUCCESS_BONUS).
 """
 
 from __future__ import annotations
@@ -22,6 +23,10 @@ from gomp_data.success import SUCCESS, Tolerances
 
 K1, K2, BETA, GAMMA = 0.3, 200.0, 0.995, 0.995
 W_REACH, W_MANIP = 0.2, 1.0
+SUCCESS_BONUS = 1.0
+"""CORN's reward on success (REFERENCES.md). With shaping alone a teacher run learned to push
+objects off the workspace: each step's reward is slightly negative (−(1 − γ)φ), so ending early
+paid more than the few hundredths a success is worth in φ (BENCHMARKS.md, issue 18)."""
 TAU = 0.01
 """Soft-min temperature (m). Ours: references whose D differs by more than a few centimetres
 stop sharing weight, so d_soft stays within τ·log G ≈ 2.3 cm of d_anchor for G = 10."""
@@ -86,6 +91,12 @@ def reaching_reward(dist_prev: torch.Tensor, dist_next: torch.Tensor, gamma: flo
                     k2: float = K2, beta: float = BETA) -> torch.Tensor:
     """The appendix's reaching term: the same shaping on the end-effector's distance to the object centre."""
     return shaped_reward(dist_prev, dist_next, gamma, k1, k2, beta)
+
+
+def terminal_reward(d_prev: torch.Tensor, k1: float = K1, k2: float = K2, beta: float = BETA) -> torch.Tensor:
+    """The shaping's last step into a terminal failure: its potential is 0 (Ng et al. 1999), so
+    r = −φ(d_t) and ending an episode early cannot undo the γ-drift the steps before it paid."""
+    return -potential(d_prev, k1, k2, beta)
 
 
 def total_reward(reach: torch.Tensor, manip: torch.Tensor, w_reach: float = W_REACH, w_manip: float = W_MANIP) -> torch.Tensor:

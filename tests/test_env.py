@@ -11,8 +11,9 @@ from tensordict import TensorDict
 
 from gomp.envs.gomp_env import EnvConfig, GompEnv
 from gomp.envs.initial import InitialParams
-from gomp.field import GraspabilityField, reaching_reward, total_reward
+from gomp.field import SUCCESS_BONUS, GraspabilityField, potential, reaching_reward, total_reward
 from gomp_data import shards
+from gomp_data.poses import to_qpos
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
 
 CONFIG = dict(episode_steps=6, initial=InitialParams(drops=32, grasps_tried=8), threads=2)
@@ -61,8 +62,10 @@ def test_only_finished_environments_reset(env):
     data = env.data[1]  # push environment 1's object off the table
     data.qpos[env.slot[1].scene.qpos:env.slot[1].scene.qpos + 2] = (2.0, 0.0)
     mujoco.mj_forward(env.models[1], data)
-    _, _, done, extras = env.step(torch.zeros(4, 6))
+    forfeited = -total_reward(potential(env.reach[1]), potential(env.field.previous[1]))
+    _, reward, done, extras = env.step(torch.zeros(4, 6))
     assert done.tolist() == [False, True, False, False] and not extras["time_outs"].any()
+    assert env.episodes[-1]["off_table"] and reward[1] == pytest.approx(float(forfeited), rel=1e-6) and reward[1] < -0.2
     after, _ = object_state(env)
     assert env.episode_length_buf.tolist() == [2, 0, 2, 2]
     assert 0.2 < after[1, 0, 3] < 0.8  # a fresh resting pose in the workspace
@@ -77,6 +80,19 @@ def test_an_unstable_simulation_ends_its_episode_as_a_time_out(env):
     assert done.tolist() == [False, False, True, False] and extras["time_outs"].tolist() == [False, False, True, False]
     assert reward[2] == 0.0 and env.episodes[-1]["unstable"] and not env.episodes[-1]["success"]
     assert env.episode_length_buf.tolist() == [2, 2, 0, 2]
+
+
+def test_a_reference_pose_at_rest_succeeds_with_the_bonus(env):
+    """Environment 0's object put on its first reference: the episode ends a success, not a
+    time-out, and its reward is the shaping plus the bonus."""
+    scene, data = env.slot[0].scene, env.data[0]
+    data.qpos[scene.qpos:scene.qpos + 7] = to_qpos(env.field.refs[0, :1].numpy())[0]
+    data.qvel[:] = 0.0
+    mujoco.mj_forward(env.models[0], data)
+    _, reward, done, extras = env.step(torch.zeros(4, 6))
+    assert done.tolist() == [True, False, False, False] and not extras["time_outs"][0]
+    assert env.episodes[-1]["success"] and not env.episodes[-1]["off_table"]
+    assert abs(reward[0] - SUCCESS_BONUS) < 0.3 * 1.2  # the bonus and one step's shaping, |γφ′ − φ| < k1 (1 + w_r)
 
 
 def test_the_reward_is_the_fields_on_the_recorded_states(env):

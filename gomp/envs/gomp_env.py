@@ -5,9 +5,10 @@ starting from a resting pose where no top-down grasp works. Actions are 6D relat
 commands in [−1, 1] (Δposition, Δrotation vector, world frame) scaled by `action_scale`, mapped
 to joint targets by differential IK, held for one 0.1 s control period. The reward is the
 graspability field's (`gomp.field`): w_r·r_reach (the hand's distance to the object) +
-w_m·r_manip (the object's distance to its references). An episode ends at success (within the
-tolerances of any reference and at rest below the curriculum's speeds), when the object leaves
-the workspace, or at `episode_steps` (a time-out, flagged for bootstrapping). A step in which
+w_m·r_manip (the object's distance to its references), plus CORN's bonus on success. An episode
+ends at success (within the tolerances of any reference and at rest below the curriculum's
+speeds), when the object leaves the workspace (a terminal failure: both potentials fall to 0),
+or at `episode_steps` (a time-out, flagged for bootstrapping). A step in which
 the simulation blew up (MuJoCo reset it, or the object is far away or fast) ends its episode as
 a time-out with no reward, so that it is neither a success nor a fall.
 
@@ -33,7 +34,7 @@ from gomp.envs.ik import DiffIK
 from gomp.envs.initial import InitialParams, cached
 from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
-from gomp.field import GraspabilityField, is_success, reaching_reward, total_reward
+from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, terminal_reward, total_reward
 from gomp.observations import WORKSPACE
 from gomp_data import shards
 from gomp_data.files import default_cache_dir
@@ -71,6 +72,7 @@ class EnvConfig:
     density: tuple[float, float] = (500.0, 1500.0)
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
     initial: InitialParams = field(default_factory=InitialParams)
+    success_bonus: float = SUCCESS_BONUS
     threads: int = 0
     """Physics threads; 0: one per core."""
 
@@ -148,15 +150,18 @@ class GompEnv(VecEnv):
         self.previous_action = action
         state = self._state()
         poses = torch.from_numpy(state["T_obj"])
+        previous = self.field.previous.clone()
         manip = self.field.step(poses)
         reach_now = torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))
         speeds = torch.from_numpy(np.linalg.norm(state["linvel"], axis=1)), torch.from_numpy(np.linalg.norm(state["angvel"], axis=1))
         unstable |= torch.from_numpy(np.abs(state["T_obj"][:, :3, 3]).max(1) > FAR) | (speeds[0] > FAST)
-        reward = total_reward(reaching_reward(self.reach, reach_now), manip.reward).masked_fill(unstable, 0.0)
-        self.reach = reach_now
         tolerances = replace(SUCCESS, linvel=self.rest_speeds[0], angvel=self.rest_speeds[1])
         success = is_success(poses, self.field.refs, *speeds, self.field.mask, tolerances) & ~unstable
         off = torch.from_numpy(self._off_table(state["T_obj"])) & ~unstable
+        reward = torch.where(off, total_reward(terminal_reward(self.reach), terminal_reward(previous)),
+                             total_reward(reaching_reward(self.reach, reach_now), manip.reward))
+        reward = (reward + self.cfg.success_bonus * success).masked_fill(unstable, 0.0)
+        self.reach = reach_now
         self.episode_length_buf += 1
         timeout = self.episode_length_buf.cpu() >= self.max_episode_length
         done = success | off | timeout | unstable

@@ -14,11 +14,13 @@ import torch.nn as nn
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-POINT_WIDTHS = (32, 64, 64)
-POINTS = 128
+POINT_WIDTHS = (32, 64)
+POINTS = 64
 """Points of the cloud the encoder reads: the first of the observation's 512 (an area-uniform
-sample, so its first points are one too). On 2 CPU cores a PPO update through the full cloud
-at (64, 128, 128) widths took a minute per iteration; this one about a hundredth of the work."""
+sample, so its first points are one too). The encoder is most of a PPO update's cost on 2 CPU
+cores: a minibatch step of 160 samples takes 35–42 ms at 128 points and widths (32, 64, 64),
+17–19 ms at 64 points and (32, 64), 7–9 ms with no cloud (`benchmarks/teacher_update.py`); through
+the full cloud at (64, 128, 128) an iteration took a minute."""
 
 
 class PointNet(nn.Module):

@@ -39,11 +39,11 @@ ACTION_SCALES = ((0.06, 0.1), (0.02, 0.03))
 @dataclass(frozen=True)
 class TeacherConfig:
     envs: int = 64
-    iterations: int = 5500
-    """About 1 h 45 min at 64 environments on 2 cores (1.15 s an iteration, BENCHMARKS.md)."""
-    velocity_start: int = 1000
-    """Iteration at which the at-rest speeds start to tighten; they reach the paper's at
-    `velocity_start + ramp`."""
+    iterations: int = 6000
+    """About 1 h 40 min at 64 environments on 2 cores (about 1 s an iteration, BENCHMARKS.md)."""
+    velocity_start: int = 2000
+    """Iteration at which the at-rest speeds start to tighten (the paper: a third of its
+    15k); they reach the paper's at `velocity_start + ramp`."""
     action_start: int = 4000
     """Iteration at which the action scale starts to shrink (the action-scale stage)."""
     ramp: int = 500
