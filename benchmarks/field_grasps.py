@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gomp.eval_field import predict
-from gomp.observations import partial_cloud
-from gomp.states import label, perturbed_references
-from gomp.train_field import load
+from gomp.runners.field_eval import predict
+from gomp.envs.observations import partial_cloud
+from gomp.field.states import label, perturbed_references
+from gomp.runners.field import load
 from gomp_data.seeds import derive_seed
 from gomp_data.shards import open as open_sets
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp

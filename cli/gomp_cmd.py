@@ -48,7 +48,7 @@ def train(
 
 
 def _train_field(sets, out: Path, epochs: int, states: int, seed: int) -> None:
-    from gomp.train_field import TrainConfig, train as train_field
+    from gomp.runners.field import TrainConfig, train as train_field
     from gomp_data.errors import GompDataError
 
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -123,7 +123,7 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
 
     from rich.table import Table
 
-    from gomp.runners.evaluate import EvalConfig, evaluate
+    from gomp.runners.teacher_eval import EvalConfig, evaluate
     from gomp.runners.teacher import read_policy
     from gomp_data.errors import GompDataError
     from gomp_data.render import render_episodes
@@ -171,8 +171,8 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
 
 
 def _eval_field(checkpoint: Path, graspsets: str | None, split: str, out: Path, poses: int, perturbed: int, seed: int) -> None:
-    from gomp.eval_field import EvalConfig, evaluate_field, write_report
-    from gomp.train_field import load
+    from gomp.runners.field_eval import EvalConfig, evaluate_field, write_report
+    from gomp.runners.field import load
     from gomp_data.errors import GompDataError
     from gomp_data.splits import Split
 

@@ -18,9 +18,9 @@ import torch
 
 from scipy.spatial.transform import Rotation
 
-from gomp.eval_field import PoseResults, auroc, choose_epsilon, summary, write_report
-from gomp.field_net import FieldNet, grasp_poses, loss, targets
-from gomp.train_field import TrainConfig, load, samples, train
+from gomp.runners.field_eval import PoseResults, auroc, choose_epsilon, summary, write_report
+from gomp.field.network import FieldNet, grasp_poses, loss, targets
+from gomp.runners.field import TrainConfig, load, samples, train
 from gomp_data import shards
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
 from gomp_data.splits import draw_split

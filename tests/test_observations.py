@@ -7,7 +7,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from gomp.observations import CAMERAS, Camera, full_cloud, partial_cloud
+from gomp.envs.observations import CAMERAS, Camera, full_cloud, partial_cloud
 
 
 def on_table(mesh: trimesh.Trimesh, rotation: np.ndarray, xy=(0.5, 0.0)) -> np.ndarray:

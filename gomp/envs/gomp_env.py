@@ -35,7 +35,7 @@ from gomp.envs.initial import InitialParams, cached
 from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
 from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, terminal_reward, total_reward
-from gomp.observations import WORKSPACE
+from gomp.envs.observations import WORKSPACE
 from gomp_data import shards
 from gomp_data.files import default_cache_dir
 from gomp_data.gripper import TCP_Z

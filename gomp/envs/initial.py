@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gomp.states import WORKSPACE_XY, label
+from gomp.field.states import WORKSPACE_XY, label
 from gomp_data.files import atomic_path, canonical_json, sha256_file
 from gomp_data.sim import RegraspParams, Settler, SimObject, TopDownRegrasp
 

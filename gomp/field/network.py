@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from gomp.observations import WORKSPACE_CENTRE
+from gomp.envs.observations import WORKSPACE_CENTRE
 from gomp_data.poses import from_rotation_6d, rotation_6d
 
 W_DISTANCE, W_POSITION, W_ROTATION = 100.0, 100.0, 10.0

@@ -3,7 +3,7 @@
 The network trains on the objects of the build's training split and keeps the checkpoint of
 the best loss on its validation split (`OUT/split.json`, the split every trainer uses). Each
 object gives `states` states (half random resting poses, half perturbed references, see
-`gomp.states`), each seen as one partial cloud. The checkpoint holds the weights, the network
+`gomp.field.states`), each seen as one partial cloud. The checkpoint holds the weights, the network
 and training configuration, the split, the build and shard hashes it was trained on, and the
 loss history.
 """
@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gomp.field_net import FieldNet, FieldNetConfig, loss, targets
-from gomp.observations import partial_cloud
-from gomp.states import object_states
+from gomp.field.network import FieldNet, FieldNetConfig, loss, targets
+from gomp.envs.observations import partial_cloud
+from gomp.field.states import object_states
 from gomp_data.errors import ConfigError
 from gomp_data.plots import plot_losses
 from gomp_data.seeds import derive_seed

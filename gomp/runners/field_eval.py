@@ -24,9 +24,9 @@ import torch
 from scipy.stats import rankdata
 
 from gomp.field import EPSILON
-from gomp.field_net import FieldNet, grasp_poses
-from gomp.observations import partial_cloud
-from gomp.states import object_states
+from gomp.field.network import FieldNet, grasp_poses
+from gomp.envs.observations import partial_cloud
+from gomp.field.states import object_states
 from gomp_data.seeds import derive_seed
 from gomp_data.shards import GraspSets
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
