@@ -36,13 +36,17 @@ def train(
     iterations: int = typer.Option(5500, "--iterations", min=1, help="teacher: PPO iterations in all (with --resume too)."),
     objects: str = typer.Option(None, "--objects", help="teacher: comma-separated object ids; default the training split."),
     resume: bool = typer.Option(False, "--resume", help="teacher: continue from the newest checkpoint in --out."),
+    robot: Path = typer.Option(None, "--robot", exists=True, dir_okay=False,
+                               help="teacher: a Panda MJCF in place of the project's arm (e.g. MuJoCo Menagerie's panda.xml)."),
+    robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site, the gripper frame at the grasp centre."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Train on a build's graspable sets (its training split; the field is selected on its validation split)."""
     _check_task(task)
     sets = open_sets(graspsets)
     if task == "teacher":
-        _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed)
+        _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
+                       _robot(robot, robot_site))
     else:
         _train_field(sets, out, epochs, states, seed)
 
@@ -65,7 +69,13 @@ def _train_field(sets, out: Path, epochs: int, states: int, seed: int) -> None:
     console.print(f"best validation loss {min(history['validation']):.4f}: {out} (losses: {out.with_suffix('.png')})")
 
 
-def _train_teacher(sets, out: Path, envs: int, iterations: int, objects: list[str] | None, resume: bool, seed: int) -> None:
+def _robot(robot: Path | None, site: str) -> dict:
+    """The environment's robot options: a file (absolute, as the checkpoint records it) and its site."""
+    return {"robot": str(robot.resolve()), "robot_site": site} if robot else {}
+
+
+def _train_teacher(sets, out: Path, envs: int, iterations: int, objects: list[str] | None, resume: bool, seed: int,
+                   robot: dict) -> None:
     from gomp.runners.teacher import TeacherConfig, latest_checkpoint, train as train_teacher
     from gomp_data.errors import GompDataError
 
@@ -85,7 +95,7 @@ def _train_teacher(sets, out: Path, envs: int, iterations: int, objects: list[st
 
         try:
             curve = train_teacher(sets, out, TeacherConfig(envs=envs, iterations=iterations, seed=seed), resume=resume,
-                                  objects=objects, progress=report)
+                                  objects=objects, progress=report, **robot)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     rates = [c["success_rate"] for c in curve[-20:] if c["success_rate"] is not None]
@@ -105,6 +115,9 @@ def eval_(
     perturbed: int = typer.Option(50, "--perturbed", min=0, help="field: perturbed references per object."),
     episodes: int = typer.Option(20, "--episodes", min=1, help="teacher: episodes per object."),
     json_path: Path = typer.Option(None, "--json", help="teacher: the report's path (default OUT.json)."),
+    robot: Path = typer.Option(None, "--robot", exists=True, dir_okay=False,
+                               help="teacher: a Panda MJCF in place of the one the policy trained with."),
+    robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Evaluate a trained network on a build's objects: the field's transition signal at rest
@@ -112,13 +125,14 @@ def eval_(
     _check_task(task)
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
     if task == "teacher":
-        _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed)
+        _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,
+                      _robot(robot, robot_site))
     else:
         _eval_field(checkpoint, graspsets, split or "test", out, poses, perturbed, seed)
 
 
 def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, out: Path,
-                  seed: int) -> None:
+                  seed: int, robot: dict) -> None:
     import json
 
     from rich.table import Table
@@ -143,7 +157,7 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
     with progress() as bar:
         task_id = bar.add_task("episodes (drawing initial states first)", total=len(objects) * episodes)
         try:
-            report, rows = evaluate(policy, sets, objects, config, progress=lambda e: bar.update(task_id, advance=1))
+            report, rows = evaluate(policy, sets, objects, config, progress=lambda e: bar.update(task_id, advance=1), **robot)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -56,3 +56,35 @@ def primitives_build(tmp_path_factory):
         return made[key]
 
     return make
+
+
+@pytest.fixture(scope="session")
+def user_robot_file(tmp_path_factory) -> Path:
+    """A Panda MJCF as a user brings one: the project's arm written out under other names
+    (joints `joint1..7`, actuators `actuator1..7`, end-effector site `grip`), with a link mesh
+    read from an `assets/` folder beside it, as MuJoCo Menagerie's files have them."""
+    import re
+
+    import mujoco
+    import trimesh
+
+    from gomp.envs import robot
+
+    folder = tmp_path_factory.mktemp("user-robot")
+    (folder / "assets").mkdir()
+    trimesh.creation.box((0.1, 0.1, 0.1)).export(folder / "assets" / "link0.stl")
+    spec = mujoco.MjSpec()
+    robot.add_panda(spec)
+    for i, name in enumerate(robot.JOINTS):
+        spec.joint(name).name = f"joint{i + 1}"
+        spec.actuator(name).name = f"actuator{i + 1}"
+        spec.actuator(f"actuator{i + 1}").target = f"joint{i + 1}"
+    spec.site(robot.TCP_SITE).name = "grip"
+    xml = spec.to_xml()
+    xml = re.sub(r"<compiler ([^>]*)/>", r'<compiler \1 meshdir="assets"/>', xml, count=1)
+    xml = xml.replace("<worldbody>", '<asset><mesh name="link0" file="link0.stl"/></asset>\n  <worldbody>', 1)
+    xml = xml.replace('<body name="panda_link0">',
+                      '<body name="panda_link0">\n<geom type="mesh" mesh="link0" contype="0" conaffinity="0" mass="0"/>', 1)
+    path = folder / "panda.xml"
+    path.write_text(xml)
+    return path

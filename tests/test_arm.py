@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from gomp.envs import robot
 from gomp.envs.ik import CARRY, DiffIK
 from gomp_data import gripper
+from gomp_data.errors import ConfigError
 
 
 def dh_transform(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
@@ -121,3 +122,39 @@ def test_a_blocked_hand_does_not_wind_up_its_target(arm):
     assert np.linalg.norm(ik.position[0] - down[-1]) < CARRY[0] + 0.02 + 0.005  # carried, one command, motion since
     up = run(arm, data, ik, (0, 0, 0.02), (0, 0, 0), 5)
     assert up[-1][2] - down[-1][2] > 0.05
+
+
+def tcp_pose(model: mujoco.MjModel, q: np.ndarray) -> np.ndarray:
+    data = mujoco.MjData(model)
+    data.qpos[[model.joint(name).qposadr[0] for name in robot.JOINTS]] = q
+    mujoco.mj_forward(model, data)
+    site = model.site(robot.TCP_SITE)
+    return np.block([[data.site_xmat[site.id].reshape(3, 3), data.site_xpos[site.id][:, None]], [np.zeros((1, 3)), 1.0]])
+
+
+def test_a_user_robot_file_takes_the_arms_place(user_robot_file):
+    """The file's chain found from its site and renamed, its own arm actuators replaced by the
+    project's servos, its mesh read from beside it: the same hand pose as the project's arm."""
+    ours, theirs = mujoco.MjSpec(), mujoco.MjSpec()
+    robot.add_panda(ours)
+    robot.add_robot_file(theirs, user_robot_file, "grip")
+    mine, user = ours.compile(), theirs.compile()
+    assert user.nmesh == 1 and user.nu == len(robot.JOINTS)
+    assert [user.actuator(i).name for i in range(user.nu)] == list(robot.JOINTS)
+    np.testing.assert_allclose(user.actuator_gainprm[:, 0], robot.SERVO_KP)
+    assert (user.body_gravcomp[user.body("robot/panda_link1").id:] == 1.0).all()
+    for q in (robot.READY_Q, robot.READY_Q + 0.3):
+        np.testing.assert_allclose(tcp_pose(user, q), tcp_pose(mine, q), atol=1e-5)  # the XML prints 6 digits
+
+
+def test_a_robot_file_without_the_chain_is_a_clear_error(user_robot_file, tmp_path):
+    with pytest.raises(ConfigError, match="no site named 'tcp'"):
+        robot.add_robot_file(mujoco.MjSpec(), user_robot_file, "tcp")
+    armless = tmp_path / "armless.xml"
+    armless.write_text('<mujoco><worldbody><body name="b"><geom size="0.1"/><site name="grip"/></body></worldbody></mujoco>')
+    with pytest.raises(ConfigError, match="0 hinge joints between the world and site 'grip'"):
+        robot.add_robot_file(mujoco.MjSpec(), armless, "grip")
+    garbage = tmp_path / "garbage.xml"
+    garbage.write_text("<mujoco><worldbody>")
+    with pytest.raises(ConfigError, match="not a MuJoCo model"):
+        robot.add_robot_file(mujoco.MjSpec(), garbage, "grip")

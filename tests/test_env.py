@@ -11,7 +11,7 @@ from tensordict import TensorDict
 
 from gomp.envs.gomp_env import EnvConfig, GompEnv
 from gomp.envs.initial import InitialParams
-from gomp.field import SUCCESS_BONUS, GraspabilityField, potential, reaching_reward, total_reward
+from gomp.field import SUCCESS_BONUS, GraspabilityField, reaching_reward, total_reward
 from gomp_data import shards
 from gomp_data.poses import to_qpos
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
@@ -62,10 +62,9 @@ def test_only_finished_environments_reset(env):
     data = env.data[1]  # push environment 1's object off the table
     data.qpos[env.slot[1].scene.qpos:env.slot[1].scene.qpos + 2] = (2.0, 0.0)
     mujoco.mj_forward(env.models[1], data)
-    forfeited = -total_reward(potential(env.reach[1]), potential(env.field.previous[1]))
     _, reward, done, extras = env.step(torch.zeros(4, 6))
-    assert done.tolist() == [False, True, False, False] and not extras["time_outs"].any()
-    assert env.episodes[-1]["off_table"] and reward[1] == pytest.approx(float(forfeited), rel=1e-6) and reward[1] < -0.2
+    assert done.tolist() == [False, True, False, False] and extras["time_outs"].tolist() == [False, True, False, False]
+    assert env.episodes[-1]["off_table"] and not env.episodes[-1]["success"] and reward[1] < 0  # the shaping of the move off
     after, _ = object_state(env)
     assert env.episode_length_buf.tolist() == [2, 0, 2, 2]
     assert 0.2 < after[1, 0, 3] < 0.8  # a fresh resting pose in the workspace
@@ -159,3 +158,20 @@ def test_the_same_seed_gives_the_same_first_steps(build, monkeypatch, tmp_path):
     for (obs_a, reward_a), (obs_b, reward_b) in zip(*runs):
         assert all(torch.equal(obs_a[k], obs_b[k]) for k in ("policy", "cloud", "privileged"))
         assert torch.equal(reward_a, reward_b)
+
+
+def test_a_user_robot_file_drives_the_same_episodes(env, build, user_robot_file, monkeypatch, tmp_path):
+    """`robot=FILE`: the user's arm found by its site gives the project's arm's observations,
+    reset and steps alike (the same arm written under other names)."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    theirs = GompEnv(build, 4, seed=3, robot=str(user_robot_file), robot_site="grip", **CONFIG)
+    try:
+        assert theirs.models[0].body("robot/panda_link0").id > 0 and theirs.models[0].mesh("robot/link0").id >= 0  # theirs
+        torch.testing.assert_close(theirs.get_observations()["policy"], env.get_observations()["policy"], atol=1e-4, rtol=0)
+        actions = torch.tensor([[0.5, -0.2, -0.5, 0.0, 0.3, 0.0]]).repeat(4, 1)
+        for _ in range(3):
+            mine, _, _, _ = env.step(actions)
+            user, _, _, _ = theirs.step(actions)
+        torch.testing.assert_close(user["policy"], mine["policy"], atol=1e-3, rtol=0)
+    finally:
+        theirs.close()

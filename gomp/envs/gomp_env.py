@@ -7,8 +7,10 @@ to joint targets by differential IK, held for one 0.1 s control period. The rewa
 graspability field's (`gomp.field`): w_r·r_reach (the hand's distance to the object) +
 w_m·r_manip (the object's distance to its references), plus CORN's bonus on success. An episode
 ends at success (within the tolerances of any reference and at rest below the curriculum's
-speeds), when the object leaves the workspace (a terminal failure: both potentials fall to 0),
-or at `episode_steps` (a time-out, flagged for bootstrapping). A step in which
+speeds), when the object leaves the workspace, or at `episode_steps`; the last two are flagged
+as time-outs, so that PPO bootstraps them. Leaving unbootstrapped let a policy escape the
+shaping's per-step cost by pushing objects off (a first run, BENCHMARKS.md issue 18); a penalty
+instead (both potentials to 0, −0.3) taught the next run to keep the hand away from objects. A step in which
 the simulation blew up (MuJoCo reset it, or the object is far away or fast) ends its episode as
 a time-out with no reward, so that it is neither a success nor a fall.
 
@@ -34,12 +36,12 @@ from gomp.envs.ik import DiffIK
 from gomp.envs.initial import InitialParams, cached
 from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
-from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, terminal_reward, total_reward
+from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, total_reward
 from gomp.envs.observations import WORKSPACE
 from gomp_data import shards
 from gomp_data.files import default_cache_dir
 from gomp_data.gripper import TCP_Z
-from gomp_data.poses import from_qpos, rotation_6d
+from gomp_data.poses import from_qpos, rotation_6d, rotation_angle
 from gomp_data.sim import RegraspParams, SimObject
 from gomp_data.success import SUCCESS
 
@@ -73,6 +75,10 @@ class EnvConfig:
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
     initial: InitialParams = field(default_factory=InitialParams)
     success_bonus: float = SUCCESS_BONUS
+    robot: str | None = None
+    """A Panda MJCF file in place of the project's arm (MuJoCo Menagerie's, say): `robot.add_robot_file`."""
+    robot_site: str = TCP_SITE
+    """The robot file's end-effector site: the gripper frame at the grasp centre."""
     threads: int = 0
     """Physics threads; 0: one per core."""
 
@@ -117,8 +123,11 @@ class GompEnv(VecEnv):
         self.returns = torch.zeros(num_envs, dtype=torch.float64)
         self.episodes: deque[dict] = deque(maxlen=EPISODES_KEPT)
         """Finished episodes since the caller last emptied it (the newest EPISODES_KEPT):
-        environment, object, success, off the table, unstable, return, steps, final d̄, and the
+        environment, object, success, off the table, unstable, return, steps, final d̄, how far
+        the object moved and turned from its start, the hand's final distance to it, and the
         final object and TCP poses."""
+        self.start = np.tile(np.eye(4), (num_envs, 1, 1))
+        """Each episode's initial object pose."""
         self.previous_action = np.zeros((num_envs, 6))
         self.reach = torch.zeros(num_envs, dtype=torch.float64)
         self._reset(np.arange(num_envs))
@@ -150,7 +159,6 @@ class GompEnv(VecEnv):
         self.previous_action = action
         state = self._state()
         poses = torch.from_numpy(state["T_obj"])
-        previous = self.field.previous.clone()
         manip = self.field.step(poses)
         reach_now = torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))
         speeds = torch.from_numpy(np.linalg.norm(state["linvel"], axis=1)), torch.from_numpy(np.linalg.norm(state["angvel"], axis=1))
@@ -158,9 +166,8 @@ class GompEnv(VecEnv):
         tolerances = replace(SUCCESS, linvel=self.rest_speeds[0], angvel=self.rest_speeds[1])
         success = is_success(poses, self.field.refs, *speeds, self.field.mask, tolerances) & ~unstable
         off = torch.from_numpy(self._off_table(state["T_obj"])) & ~unstable
-        reward = torch.where(off, total_reward(terminal_reward(self.reach), terminal_reward(previous)),
-                             total_reward(reaching_reward(self.reach, reach_now), manip.reward))
-        reward = (reward + self.cfg.success_bonus * success).masked_fill(unstable, 0.0)
+        reward = total_reward(reaching_reward(self.reach, reach_now), manip.reward) + self.cfg.success_bonus * success
+        reward = reward.masked_fill(unstable, 0.0)
         self.reach = reach_now
         self.episode_length_buf += 1
         timeout = self.episode_length_buf.cpu() >= self.max_episode_length
@@ -169,12 +176,15 @@ class GompEnv(VecEnv):
         if done.any():
             log |= {"/episode/success": success[done].float().mean(), "/episode/off_table": off[done].float().mean(),
                     "/episode/unstable": unstable[done].float().mean()}
-        extras = {"time_outs": ((timeout | unstable) & ~(success | off)).to(self.device), "log": log}
+        extras = {"time_outs": ((timeout | unstable | off) & ~success).to(self.device), "log": log}
         self.returns += reward
         for i in np.flatnonzero(done.numpy()):
             self.episodes.append({"env": int(i), "object_id": self.slot[i].object_id, "success": bool(success[i]),
                                   "off_table": bool(off[i]), "unstable": bool(unstable[i]), "return": float(self.returns[i]),
                                   "steps": int(self.episode_length_buf[i]), "final_dbar": float(manip.normalized[i]),
+                                  "moved_m": float(np.linalg.norm(state["T_obj"][i, :3, 3] - self.start[i, :3, 3])),
+                                  "turned_deg": float(np.degrees(rotation_angle(state["T_obj"][i, :3, :3], self.start[i, :3, :3]))),
+                                  "final_reach_m": float(reach_now[i]),
                                   "T_world_obj": state["T_obj"][i], "T_world_tcp": state["T_tcp"][i]})
         self._reset(np.flatnonzero(done.numpy()))
         observations = self.get_observations() if done.any() else self._observations(state)
@@ -224,6 +234,7 @@ class GompEnv(VecEnv):
             state = self._state()
             index = torch.as_tensor(ids)
             self.field.reset(torch.from_numpy(state["T_obj"]), index)
+            self.start[ids] = state["T_obj"][ids]
             self.reach[index] = torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))[index]
 
     def _state(self) -> dict[str, np.ndarray]:
@@ -260,7 +271,7 @@ class _Object:
     def __init__(self, sets: shards.GraspSets, object_id: str, cfg: EnvConfig, regrasp: RegraspParams) -> None:
         record = sets.record(object_id)
         obj = SimObject(sets.local_assets(object_id))
-        self.scene = ArmScene(obj, cfg.scales, cfg.timestep)
+        self.scene = ArmScene(obj, cfg.scales, cfg.timestep, cfg.robot, cfg.robot_site)
         self.object_id = object_id
         self.initial = cached(record, obj, cfg.initial, regrasp, default_cache_dir() / "initial-states")
         self.refs = np.asarray(record["ref_T_world_obj"], dtype=np.float64)

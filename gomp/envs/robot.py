@@ -14,15 +14,22 @@ Facts, with their sources:
 The collision shapes (one capsule per link, the hand's three boxes) are the project's own; the
 arm is gravity compensated (MuJoCo's `gravcomp`), as Franka's controller does, so the joint
 position servos track the differential-IK targets without a gravity model in the loop.
+
+`add_robot_file` puts a user's Panda MJCF (MuJoCo Menagerie's `franka_emika_panda/panda.xml`,
+say) in the arm's place, found by a named end-effector site and given the same names, servos
+and gravity compensation, so that everything downstream sees one layout.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from gomp_data import gripper
+from gomp_data.errors import ConfigError
 
 DH = (  # a_{i-1} (m), d_i (m), alpha_{i-1} (rad) for joints 1..7
     (0.0, 0.333, 0.0),
@@ -71,6 +78,8 @@ READY_Q = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi 
 
 LINK_RADIUS = (0.06, 0.06, 0.06, 0.055, 0.055, 0.05, 0.045)
 """Capsule radii (m), joints 1..7: the project's rough envelope of the link shells."""
+ROBOT_PREFIX = "robot/"
+"""Put before the names of a user's robot file (`add_robot_file`), apart from the scene's."""
 ARM_GROUP = 2
 """Collision bit of the arm: it touches the object and the table (bit 1), never itself."""
 SERVO_KP = np.array([9000.0, 9000.0, 7000.0, 7000.0, 4000.0, 4000.0, 4000.0])
@@ -108,13 +117,56 @@ def add_panda(spec: mujoco.MjSpec, base: tuple[float, float, float] = (0.0, 0.0,
         body.mass, body.ipos, body.fullinertia = LINK_MASS[i], list(LINK_COM[i]), list(LINK_INERTIA[i])
         body.explicitinertial = True
         _add_link_capsule(body, i, radius)
-        actuator = spec.add_actuator(name=JOINTS[i], target=JOINTS[i], trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        actuator.set_to_position(kp=SERVO_KP[i], kv=SERVO_KV[i])
-        actuator.ctrlrange = [Q_MIN[i], Q_MAX[i]]
-        actuator.forcerange = [-TORQUE_LIMIT[i], TORQUE_LIMIT[i]]
-        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        _add_servo(spec, i)
         parent = body
     _add_hand(parent)
+
+
+def add_robot_file(spec: mujoco.MjSpec, path: str | Path, site: str = TCP_SITE) -> None:
+    """A user's Panda MJCF into `spec`'s world in place of `add_panda`, its base where the file
+    puts it. The 7 hinge joints between its world and the end-effector site `site` become
+    `panda_joint1..7` with the project's position servos (the file's own actuators on them
+    removed) and gravity compensation from the first link down; the site becomes `tcp`. The
+    site must be the gripper frame of DESIGN.md at the grasp centre: z along the approach, the
+    fingers closing along y. The file's hand, fingers (left at their closed position), meshes
+    and collision geoms stay as it has them. ConfigError when the file does not read or does
+    not have that chain."""
+    try:
+        child = mujoco.MjSpec.from_file(str(path))
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"--robot {path}: not a MuJoCo model ({e})") from e
+    end = child.site(site)
+    if end is None:
+        raise ConfigError(f"--robot {path}: no site named {site!r} (name the end-effector site with --robot-site)")
+    chain, body = [], end.parent
+    while body is not None and body.name != "world":
+        chain = [j for j in body.joints if j.type == mujoco.mjtJoint.mjJNT_HINGE] + chain
+        top, body = body, body.parent
+    if len(chain) != len(JOINTS):
+        raise ConfigError(f"--robot {path}: {len(chain)} hinge joints between the world and site {site!r}; a Panda arm has 7")
+    chain_names = [joint.name for joint in chain]
+    for actuator in list(child.actuators):
+        if actuator.target in chain_names:
+            child.delete(actuator)
+    for key in list(child.keys):  # its keyframes size the file's model, not the scene's
+        child.delete(key)
+    for body in [top, *top.find_all(mujoco.mjtObj.mjOBJ_BODY)]:
+        body.gravcomp = 1.0
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.attach(child, prefix=ROBOT_PREFIX, frame=spec.worldbody.add_frame())
+    for i, name in enumerate(chain_names):
+        spec.joint(ROBOT_PREFIX + name).name = JOINTS[i]
+        _add_servo(spec, i)
+    spec.site(ROBOT_PREFIX + site).name = TCP_SITE
+
+
+def _add_servo(spec: mujoco.MjSpec, i: int) -> None:
+    """Joint i's position servo, named as its joint, within the joint's torque limit."""
+    actuator = spec.add_actuator(name=JOINTS[i], target=JOINTS[i], trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    actuator.set_to_position(kp=SERVO_KP[i], kv=SERVO_KV[i])
+    actuator.ctrlrange = [Q_MIN[i], Q_MAX[i]]
+    actuator.forcerange = [-TORQUE_LIMIT[i], TORQUE_LIMIT[i]]
+    actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
 
 def _joint_range(spec: mujoco.MjSpec, joint: int) -> list[float]:

@@ -32,8 +32,11 @@ class Physics:
 class ArmScene:
     """The compiled variants of one object's scene and where its state lives in them."""
 
-    def __init__(self, obj: SimObject, scales: tuple[float, ...], timestep: float) -> None:
+    def __init__(self, obj: SimObject, scales: tuple[float, ...], timestep: float, robot_file: str | None = None,
+                 robot_site: str = robot.TCP_SITE) -> None:
         self.obj = obj
+        self.robot = robot_file, robot_site
+        """A user's Panda MJCF and its end-effector site (`robot.add_robot_file`); None: the project's arm."""
         self.volume = float(obj.mesh.volume)
         self.models = {scale: self._compile(scale, timestep) for scale in scales}
         model = self.models[scales[0]]
@@ -51,7 +54,11 @@ class ArmScene:
         for mesh in spec.meshes:
             mesh.scale = [scale] * 3
         add_table(spec, friction=0.5)
-        robot.add_panda(spec)
+        robot_file, site = self.robot
+        if robot_file:
+            robot.add_robot_file(spec, robot_file, site)
+        else:
+            robot.add_panda(spec)
         return spec.compile()
 
     def model(self, physics: Physics) -> mujoco.MjModel:

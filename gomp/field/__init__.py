@@ -19,13 +19,13 @@ import torch
 from gomp.field.distance import (LAMBDA, TAU, anchored_distance, hard_min_distance, is_success, normalized,
                                  pose_distance, soft_min_distance)
 from gomp.field.rewards import (BETA, GAMMA, K1, K2, SUCCESS_BONUS, W_MANIP, W_REACH, potential, reaching_reward,
-                                shaped_reward, terminal_reward, total_reward)
+                                shaped_reward, total_reward)
 from gomp.field.stopping import EPSILON, WINDOW, StoppingRule
 
 __all__ = ["BETA", "EPSILON", "GAMMA", "K1", "K2", "LAMBDA", "SUCCESS_BONUS", "TAU", "WINDOW", "W_MANIP", "W_REACH",
            "FieldStep", "GraspabilityField", "StoppingRule", "anchored_distance", "hard_min_distance", "is_success",
            "normalized", "pose_distance", "potential", "reaching_reward", "shaped_reward", "soft_min_distance",
-           "terminal_reward", "total_reward"]
+           "total_reward"]
 
 
 @dataclass

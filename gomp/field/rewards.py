@@ -2,7 +2,7 @@
 the graspability distance and on the hand's distance to the object.
 
 Constants the paper gives (appendix, reward table): k1 = 0.3, k2 = 200, β = γ = 0.995,
-w_reach = 0.2, w_manip = 1.0. It gives no success bonus or terminal reward; CORN, whose shaping
+w_reach = 0.2, w_manip = 1.0. It gives no success bonus; CORN, whose shaping
 it follows, adds 1 on success (SUCCESS_BONUS).
 """
 
@@ -25,26 +25,16 @@ def potential(d: torch.Tensor, k1: float = K1, k2: float = K2, beta: float = BET
     return k1 * torch.exp(d * (k2 * math.log(beta)))
 
 
-
 def shaped_reward(d_prev: torch.Tensor, d_next: torch.Tensor, gamma: float = GAMMA, k1: float = K1, k2: float = K2,
                   beta: float = BETA) -> torch.Tensor:
     """r = γ φ(d_{t+1}) − φ(d_t) (eq. 7): potential-based shaping, positive when the distance falls."""
     return gamma * potential(d_next, k1, k2, beta) - potential(d_prev, k1, k2, beta)
 
 
-
 def reaching_reward(dist_prev: torch.Tensor, dist_next: torch.Tensor, gamma: float = GAMMA, k1: float = K1,
                     k2: float = K2, beta: float = BETA) -> torch.Tensor:
     """The appendix's reaching term: the same shaping on the end-effector's distance to the object centre."""
     return shaped_reward(dist_prev, dist_next, gamma, k1, k2, beta)
-
-
-
-def terminal_reward(d_prev: torch.Tensor, k1: float = K1, k2: float = K2, beta: float = BETA) -> torch.Tensor:
-    """The shaping's last step into a terminal failure: its potential is 0 (Ng et al. 1999), so
-    r = −φ(d_t) and ending an episode early cannot undo the γ-drift the steps before it paid."""
-    return -potential(d_prev, k1, k2, beta)
-
 
 
 def total_reward(reach: torch.Tensor, manip: torch.Tensor, w_reach: float = W_REACH, w_manip: float = W_MANIP) -> torch.Tensor:

@@ -24,6 +24,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from gomp.envs import GompEnv
+from gomp.modules.point_model import POINT_WIDTHS, POINTS
 from gomp_data.errors import ConfigError
 from gomp_data.files import atomic_path, atomic_write_text
 from gomp_data.shards import GraspSets
@@ -39,8 +40,8 @@ ACTION_SCALES = ((0.06, 0.1), (0.02, 0.03))
 @dataclass(frozen=True)
 class TeacherConfig:
     envs: int = 64
-    iterations: int = 6000
-    """About 1 h 40 min at 64 environments on 2 cores (about 1 s an iteration, BENCHMARKS.md)."""
+    iterations: int = 5500
+    """About 1 h 35 min at 64 environments on 2 cores (about 1 s an iteration, BENCHMARKS.md)."""
     velocity_start: int = 2000
     """Iteration at which the at-rest speeds start to tighten (the paper: a third of its
     15k); they reach the paper's at `velocity_start + ramp`."""
@@ -73,7 +74,8 @@ def runner_config(config: TeacherConfig) -> dict:
         "algorithm": {"class_name": "PPO", "learning_rate": 3e-4, "gamma": 0.99, "lam": 0.95, "clip_param": 0.3,
                       "value_loss_coef": 4.0, "entropy_coef": 0.0, "num_learning_epochs": 8,
                       "num_mini_batches": config.mini_batches, "schedule": "fixed", "max_grad_norm": 1.0},
-        "actor": mlp | {"class_name": "gomp.modules.point_model:PointCloudModel",
+        "actor": mlp | {"class_name": "gomp.modules.point_model:PointCloudModel", "points": POINTS,
+                        "point_widths": list(POINT_WIDTHS),
                         "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0}},
         "critic": mlp | {"class_name": "MLPModel"},
     }
@@ -95,14 +97,15 @@ def train(sets: GraspSets, out: Path, config: TeacherConfig = TeacherConfig(), r
     env = GompEnv(sets, config.envs, objects=objects, seed=config.seed, **env_config)
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics
-            return _learn(env, sets, out, config, resume, progress)
+            return _learn(env, sets, out, config, resume, progress, env_config)
     finally:
         env.close()
 
 
 def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resume: bool,
-           progress: Callable[[int, dict], None] | None) -> list[dict]:
-    meta = {"task": "teacher", "graspsets": sets.url, "config": asdict(config), "split": sets.split().to_dict(),
+           progress: Callable[[int, dict], None] | None, env_config: dict) -> list[dict]:
+    meta = {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
+            "env": {k: env_config[k] for k in ("robot", "robot_site") if k in env_config}, "split": sets.split().to_dict(),
             "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
             "shards": {s["path"]: s["sha256"] for s in sets.shards}}
     atomic_write_text(out / "teacher.json", json.dumps(meta, indent=2) + "\n")
@@ -121,8 +124,7 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
         episodes = list(env.episodes)
         env.episodes.clear()
         point = {"iteration": it, "episodes": len(episodes), "rest_speeds": env.rest_speeds, "action_scale": env.action_scale,
-                 "success_rate": float(np.mean([e["success"] for e in episodes])) if episodes else None,
-                 "mean_return": float(np.mean([e["return"] for e in episodes])) if episodes else None}
+                 **episode_statistics(episodes)}
         curve.append(point)
         env.set_stage(*stage(it + 1, config))
         if it % config.save_interval == 0 or it == config.iterations - 1:
@@ -136,6 +138,23 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
         runner.learn(config.iterations - done, init_at_random_ep_len=done == 0)
     write_curve(curve, out)
     return curve
+
+
+TURNED = 45.0
+"""Degrees an object must turn in an episode to count as tipped (every training task needs ~90°)."""
+
+
+def episode_statistics(episodes: list[dict]) -> dict:
+    """What the episodes that ended in an iteration show of the learning and its exploration:
+    success, return, the shares that left the workspace and that tipped the object, the final
+    distance of the hand to the object (None without episodes)."""
+    def mean(values) -> float | None:
+        return float(np.mean(values)) if episodes else None
+
+    return {"success_rate": mean([e["success"] for e in episodes]), "mean_return": mean([e["return"] for e in episodes]),
+            "off_table": mean([e["off_table"] for e in episodes]),
+            "tipped": mean([e["turned_deg"] >= TURNED for e in episodes]),
+            "final_reach_m": mean([e["final_reach_m"] for e in episodes])}
 
 
 def export(runner: OnPolicyRunner, env: GompEnv, meta: dict, iteration: int, path: Path) -> None:
@@ -175,13 +194,33 @@ def write_curve(curve: list[dict], out: Path) -> None:
 
     atomic_write_text(out / "curve.json", json.dumps(curve, indent=1) + "\n")
     points = [c for c in curve if c["episodes"]]
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6, 5), dpi=90, sharex=True)
-    top.plot([c["iteration"] for c in points], [c["success_rate"] for c in points])
-    top.set_ylabel("success rate")
-    bottom.plot([c["iteration"] for c in points], [c["mean_return"] for c in points])
-    bottom.set_ylabel("mean return")
+    iterations = [c["iteration"] for c in points]
+    fig, (top, middle, bottom) = plt.subplots(3, 1, figsize=(6, 7), dpi=90, sharex=True)
+    top.plot(iterations, _smoothed([c["success_rate"] for c in points]), label="success")
+    for key, label in (("tipped", f"turned ≥ {TURNED:.0f}°"), ("off_table", "off the workspace")):
+        if all(key in c for c in points):  # curves from before these were recorded lack them
+            top.plot(iterations, _smoothed([c[key] for c in points]), label=label)
+    top.set_ylabel("share of episodes")
+    top.legend(fontsize=7)
+    middle.plot(iterations, _smoothed([c["mean_return"] for c in points]))
+    middle.set_ylabel("mean return")
+    if all("final_reach_m" in c for c in points):
+        bottom.plot(iterations, _smoothed([c["final_reach_m"] for c in points]))
+    bottom.set_ylabel("final hand–object (m)")
     bottom.set_xlabel("iteration")
-    top.set_title("GOMP teacher: episodes ended in each iteration", fontsize=9)
+    top.set_title(f"GOMP teacher: episodes ended in each iteration (mean over {SMOOTHING})", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "curve.png")
     plt.close(fig)
+
+
+SMOOTHING = 25
+"""Iterations averaged in the curve's picture: a few episodes end in each at 64 environments."""
+
+
+def _smoothed(values: list[float]) -> np.ndarray:
+    """The trailing mean over SMOOTHING points (fewer at the start), one per value."""
+    total = np.concatenate([[0.0], np.cumsum(np.asarray(values, dtype=float))])
+    index = np.arange(1, len(values) + 1)
+    start = np.maximum(index - SMOOTHING, 0)
+    return (total[index] - total[start]) / (index - start)

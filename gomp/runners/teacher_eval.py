@@ -44,9 +44,11 @@ def build_actor(policy: dict, obs: TensorDict) -> torch.nn.Module:
 
 
 def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConfig = EvalConfig(),
-             progress=None) -> tuple[dict, list[tuple]]:
-    """The report (overall, seen, unseen, per object, every episode) and the strip's rows."""
-    env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed)
+             progress=None, **env_config) -> tuple[dict, list[tuple]]:
+    """The report (overall, seen, unseen, per object, every episode) and the strip's rows, in
+    environments with the robot of the policy's training (`env_config` overriding)."""
+    env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed,
+                  **(policy.get("env", {}) | env_config))
     try:
         env.set_stage(REST_SPEEDS[1], tuple(policy["action_scale"]))
         actor = build_actor(policy, env.get_observations())
