@@ -1,12 +1,13 @@
 """Throughput of the teacher's environment, and where a control step's time goes.
 
     .venv/bin/python benchmarks/env_throughput.py --graspsets OUT [--envs 64] [--steps 50] \
-        [--objects a,b] [--timestep 0.005] [--threads 2] [--json benchmarks/results-env-throughput.json]
+        [--objects a,b] [--timestep 0.005] [--threads 2] [--partial-cloud] [--json benchmarks/results-env-throughput.json]
 
 Builds `GompEnv` (teacher observations, rewards, IK, resets included) and steps it with uniform
 random actions; reports control steps per second (environments × steps / wall time, the
 median of 5 repeats), then the same step taken apart: the IK of every environment, the physics
-substeps across the threads, the observations, the field's reward and success. Also the time
+substeps across the threads, the observations (with `--partial-cloud`, the student's partial
+cloud among them, and alone), the field's reward and success. Also the time
 to draw the initial states (cached after the first run) and each object's non-graspable share.
 """
 
@@ -44,9 +45,10 @@ def main() -> None:
     parser.add_argument("--objects")
     parser.add_argument("--timestep", type=float, default=None)
     parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--partial-cloud", action="store_true")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    config = {"threads": args.threads} | ({"timestep": args.timestep} if args.timestep else {})
+    config = {"threads": args.threads, "partial_cloud": args.partial_cloud} | ({"timestep": args.timestep} if args.timestep else {})
     start = time.perf_counter()
     env = GompEnv(args.graspsets, args.envs, objects=args.objects.split(",") if args.objects else None, **config)
     setup = time.perf_counter() - start
@@ -71,6 +73,8 @@ def main() -> None:
     poses = torch.from_numpy(env._state()["T_obj"])
     parts = {"ik_ms": 1000 * timed(ik), "physics_ms": 1000 * timed(physics),
              "observations_ms": 1000 * timed(env.get_observations), "field_ms": 1000 * timed(lambda: env.field.step(poses))}
+    if env.observer is not None:
+        parts["partial_cloud_ms"] = 1000 * timed(lambda: env.observer(poses))
     results = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores", "envs": n, "threads": env.cfg.threads or os.cpu_count(),
         "timestep": env.cfg.timestep, "substeps": env.substeps, "objects": [o.object_id for o in env.objects],

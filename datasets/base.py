@@ -19,6 +19,9 @@ class ObjectEntry:
     available: bool
     mass: float | None
     reason: str | None = None
+    family: str | None = None
+    """The shape family the object is held out with (`gomp_data.splits`): variants of one shape
+    on both sides of a split would make held-out objects seen ones. None: a family of its own."""
 
 
 @dataclass(frozen=True)

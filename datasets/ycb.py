@@ -42,8 +42,16 @@ _CHUNK = 1 << 16
 _CORRUPT = (tarfile.TarError, EOFError, zlib.error, gzip.BadGzipFile)
 
 
+def load_families() -> dict[str, str]:
+    """The shape families of the catalogue's `family` column, each with the reason for grouping
+    its members (package data, `ycb_families.tsv`)."""
+    text = resources.files(__package__).joinpath("ycb_families.tsv").read_text("utf-8")
+    return {row["family"]: row["reason"] for row in csv.DictReader(io.StringIO(text), delimiter="\t")}
+
+
 def load_catalogue() -> list[ObjectEntry]:
-    """The 103 official ids with published masses, shipped as package data (no network needed)."""
+    """The 103 official ids with published masses and shape families, shipped as package data (no
+    network needed)."""
     text = resources.files(__package__).joinpath("ycb_catalogue.tsv").read_text("utf-8")
     rows = csv.DictReader(io.StringIO(text), delimiter="\t")
     entries = [
@@ -52,6 +60,7 @@ def load_catalogue() -> list[ObjectEntry]:
             available=row["google_16k"] == "1",
             mass=float(row["mass_kg"]) if row["mass_kg"] else None,
             reason=None if row["google_16k"] == "1" else NO_SCAN,
+            family=row["family"],
         )
         for row in rows
     ]

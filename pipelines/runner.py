@@ -304,7 +304,8 @@ def build(
         entries = [known[i] for i in only]
     with BuildLock(config.out):
         atomic_write_json(Path(config.out) / "build.json", build_record(source, config))
-        update_split(config.out, [e.object_id for e in entries if e.available], config.seed)
+        update_split(config.out, [e.object_id for e in entries if e.available], config.seed,
+                     {e.object_id: e.family for e in entries if e.family})
         emit("start", total=sum(e.available for e in entries), unavailable=[e for e in entries if not e.available])
         settled = SettledInDriver(unavailable={e.object_id: e.reason for e in entries if not e.available})
         ran = []

@@ -7,6 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from scipy.spatial import cKDTree
 from tensordict import TensorDict
 
 from gomp.envs.gomp_env import EnvConfig, GompEnv
@@ -175,3 +176,18 @@ def test_a_user_robot_file_drives_the_same_episodes(env, build, user_robot_file,
         torch.testing.assert_close(user["policy"], mine["policy"], atol=1e-3, rtol=0)
     finally:
         theirs.close()
+
+
+def test_the_students_partial_cloud_is_on_the_object(build, monkeypatch, tmp_path):
+    """`partial_cloud=True` adds the `partial` group: 512 points of each environment's object as
+    the cameras see it, at its pose and scale, within the depth noise of the full cloud's surface."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    env = GompEnv(build, 3, seed=4, partial_cloud=True, **CONFIG)
+    try:
+        for _ in range(2):
+            obs, _, _, _ = env.step(torch.rand(3, 6) * 2 - 1)
+            assert obs["partial"].shape == (3, 512, 3) and obs["partial"].dtype == torch.float32
+            for partial, full in zip(obs["partial"].numpy(), obs["cloud"].numpy()):
+                assert np.percentile(cKDTree(full).query(partial)[0], 90) < 0.02  # the full cloud is a sparser sample
+    finally:
+        env.close()

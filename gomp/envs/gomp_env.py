@@ -38,6 +38,7 @@ from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
 from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, total_reward
 from gomp.envs.observations import WORKSPACE
+from gomp.envs.observer import PartialClouds, surface_sample
 from gomp_data import shards
 from gomp_data.files import default_cache_dir
 from gomp_data.gripper import TCP_Z
@@ -75,6 +76,9 @@ class EnvConfig:
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
     initial: InitialParams = field(default_factory=InitialParams)
     success_bonus: float = SUCCESS_BONUS
+    partial_cloud: bool = False
+    """Add the student's observation group `partial`: the three cameras' fused partial cloud of
+    the object, 512 points with depth noise (`observer.PartialClouds`)."""
     robot: str | None = None
     """A Panda MJCF file in place of the project's arm (MuJoCo Menagerie's, say): `robot.add_robot_file`."""
     robot_site: str = TCP_SITE
@@ -117,6 +121,7 @@ class GompEnv(VecEnv):
                                        torch.ones(num_envs, dtype=torch.float64), torch.zeros(num_envs, G, dtype=torch.bool))
         self.points = np.zeros((num_envs, self.objects[0].points.shape[0], 3))
         self.physics: list[Physics | None] = [None] * num_envs
+        self.observer = PartialClouds(num_envs, seed=seed) if self.cfg.partial_cloud else None
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         self.rest_speeds, self.action_scale = self.cfg.rest_speeds, self.cfg.action_scale
         """The curriculum's current stage (`set_stage`)."""
@@ -138,7 +143,8 @@ class GompEnv(VecEnv):
         """Groups: `policy`, the teacher's state (joint positions and velocities, TCP position and
         6D rotation, previous action, object position, 6D rotation, linear and angular velocity);
         `cloud`, the object's full point cloud (N, 512, 3), world frame; `privileged`, for the
-        critic only: d̃, d̄ and the nearest reference's position and 6D rotation."""
+        critic only: d̃, d̄ and the nearest reference's position and 6D rotation; with
+        `partial_cloud`, `partial`, the student's (N, 512, 3)."""
         return self._observations(self._state())
 
     def _observations(self, state: dict[str, np.ndarray]) -> TensorDict:
@@ -148,6 +154,8 @@ class GompEnv(VecEnv):
         privileged = np.concatenate([self.field.previous.numpy()[:, None], (self.field.previous / self.field.diagonal).numpy()[:, None],
                                      nearest[:, :3, 3], rotation_6d(nearest)], axis=1)
         groups = {"policy": policy, "cloud": self._cloud(state["T_obj"]), "privileged": privileged}
+        if self.observer is not None:
+            groups["partial"] = self.observer(state["T_obj"])[0]
         return TensorDict({k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in groups.items()},
                           batch_size=[self.num_envs], device=self.device)
 
@@ -227,6 +235,8 @@ class GompEnv(VecEnv):
             self.field.keypoints[i] = torch.from_numpy(obj.keypoints * physics.scale)
             self.field.diagonal[i] = obj.diagonal * physics.scale
             self.points[i] = obj.points * physics.scale
+            if self.observer is not None:
+                self.observer.set_objects(obj.surface[0][None] * physics.scale, obj.surface[1][None], [i])
             self.previous_action[i] = 0.0
             self.episode_length_buf[i] = 0
             self.returns[i] = 0.0
@@ -278,6 +288,8 @@ class _Object:
         self.keypoints = np.asarray(record["keypoints"], dtype=np.float64)
         self.diagonal = float(np.linalg.norm(np.asarray(record["bbox_max"], dtype=np.float64) - record["bbox_min"]))
         self.points = np.asarray(record["observation_points"], dtype=np.float64)
+        self.surface = surface_sample(obj.mesh)
+        """The dense surface sample and normals the partial-cloud observer projects."""
 
 
 def home_configuration(model: mujoco.MjModel) -> np.ndarray:
