@@ -48,6 +48,10 @@ class TeacherConfig:
     action_start: int = 4000
     """Iteration at which the action scale starts to shrink (the action-scale stage)."""
     ramp: int = 500
+    entropy_coef: float = 0.01
+    """PPO's entropy bonus; the paper's is 0. With none, a run's policy std fell from 1.0 to 0.10
+    in 1,355 iterations while no episode had succeeded (BENCHMARKS.md, issue 18): exploration
+    stopped before the success bonus was ever seen. 0.01 is rsl_rl's own default."""
     save_interval: int = 50
     mini_batches: int = 4
     seed: int = 0
@@ -64,7 +68,7 @@ def stage(iteration: int, config: TeacherConfig) -> tuple[tuple[float, float], t
 
 def runner_config(config: TeacherConfig) -> dict:
     """rsl_rl's runner configuration: the paper's PPO (lr 3e-4, γ 0.99, λ 0.95, clip 0.3, value
-    coefficient 4, no entropy bonus, 8 epochs, 10-step rollouts). The actor reads the point
+    coefficient 4, 8 epochs, 10-step rollouts), with an entropy bonus (`entropy_coef`). The actor reads the point
     cloud; the critic reads the state and the privileged field (d̃, the nearest reference), which
     hold what the value needs, so it skips the cloud: half the update's cost on 2 cores."""
     mlp = {"hidden_dims": [256, 256, 128], "activation": "elu", "obs_normalization": True}
@@ -72,7 +76,7 @@ def runner_config(config: TeacherConfig) -> dict:
         "num_steps_per_env": 10, "save_interval": config.save_interval, "logger": "tensorboard",
         "obs_groups": {"actor": ["policy", "cloud"], "critic": ["policy", "privileged"]},
         "algorithm": {"class_name": "PPO", "learning_rate": 3e-4, "gamma": 0.99, "lam": 0.95, "clip_param": 0.3,
-                      "value_loss_coef": 4.0, "entropy_coef": 0.0, "num_learning_epochs": 8,
+                      "value_loss_coef": 4.0, "entropy_coef": config.entropy_coef, "num_learning_epochs": 8,
                       "num_mini_batches": config.mini_batches, "schedule": "fixed", "max_grad_norm": 1.0},
         "actor": mlp | {"class_name": "gomp.modules.point_model:PointCloudModel", "points": POINTS,
                         "point_widths": list(POINT_WIDTHS),
