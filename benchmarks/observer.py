@@ -2,12 +2,13 @@
 
     .venv/bin/python benchmarks/observer.py --graspsets OUT [--envs 64] [--json benchmarks/results-observer.json]
 
-For the build's objects at their references and resting poses (N environments, object i mod
-n): the time of one call for all N (median of 20) for several z-buffer sizes and sample counts,
-beside `partial_cloud`'s ray cast of one object (median over the poses, then × N); and, for the
-default, the agreement of the seen surface with the ray cast's noise-free hits: per observed
-sample the distance to the nearest hit (precision: nothing from the hidden side) and per hit
-the distance to the nearest observed sample (coverage), medians and 95th percentiles per object.
+For the build's objects at their references (N environments, object i mod n): the time of one
+call for all N (median of 20) for several sample and candidate counts, and of computing one
+object's visibility table, beside `partial_cloud`'s ray cast of one object (median over the
+poses, then × N); and, for the default, the agreement of the seen surface with the ray cast's
+noise-free hits: per observed sample the distance to the nearest hit (precision: nothing from
+the hidden side) and per hit the distance to the nearest observed sample (coverage), medians
+and 95th percentiles per object.
 """
 
 from __future__ import annotations
@@ -26,11 +27,11 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from gomp.envs.observations import CAMERAS, WORKSPACE, partial_cloud, visible_points
-from gomp.envs.observer import DOWNSAMPLE, SAMPLES, PartialClouds, surface_sample
+from gomp.envs.observer import CANDIDATES, SAMPLES, PartialClouds, surface_sample
 from gomp_data import shards
 
-CONFIGURATIONS = ((1, 8192), (2, 8192), (DOWNSAMPLE, SAMPLES), (2, 2048), (4, 2048))
-"""(z-buffer downsampling of the 160 × 120 cameras, surface samples per object)."""
+CONFIGURATIONS = ((SAMPLES, CANDIDATES), (8192, CANDIDATES), (SAMPLES, 1024), (SAMPLES, 3072))
+"""(surface samples per object, candidates per camera and step)."""
 
 
 def median_ms(fn, repeats: int = 20) -> float:
@@ -59,11 +60,15 @@ def main() -> None:
     T = np.stack([poses[o][k % len(poses[o])] for k, o in enumerate(ids)])
 
     timing = []
-    for downsample, samples in CONFIGURATIONS:
+    for samples, candidates in CONFIGURATIONS:
         surfaces = {o: surface_sample(m, samples) for o, m in meshes.items()}
-        observer = PartialClouds(args.envs, downsample=downsample)
-        observer.set_objects(np.stack([surfaces[o][0] for o in ids]), np.stack([surfaces[o][1] for o in ids]))
-        timing.append({"downsample": downsample, "samples": samples, "ms_for_all": round(median_ms(lambda: observer(T)), 2)})
+        observer = PartialClouds(args.envs, candidates=candidates)
+        start = time.perf_counter()
+        for object_id in surfaces:
+            observer.set_objects(*surfaces[object_id], [i for i, o in enumerate(ids) if o == object_id])
+        tables_s = (time.perf_counter() - start) / len(surfaces)
+        timing.append({"samples": samples, "candidates": candidates, "ms_for_all": round(median_ms(lambda: observer(T)), 2),
+                       "table_s_per_object": round(tables_s, 3)})
         print(timing[-1])
     rng = np.random.default_rng(0)
     ray_ms = statistics.median(median_ms(lambda: partial_cloud(meshes[o], p, rng), 3) for o in meshes for p in poses[o][:3])
@@ -71,8 +76,8 @@ def main() -> None:
     agreement = {}
     for object_id, mesh in meshes.items():
         points, normals = surface_sample(mesh)
-        every = PartialClouds(len(poses[object_id]), depth_noise=0.0, count=SAMPLES * len(CAMERAS))
-        every.set_objects(np.repeat(points[None], len(poses[object_id]), 0), np.repeat(normals[None], len(poses[object_id]), 0))
+        every = PartialClouds(len(poses[object_id]), depth_noise=0.0, count=SAMPLES * len(CAMERAS), candidates=SAMPLES)
+        every.set_objects(points, normals, np.arange(len(poses[object_id])))
         clouds, seen = every(poses[object_id])
         precision, coverage = [], []
         for i, pose in enumerate(poses[object_id]):

@@ -10,14 +10,14 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from gomp.envs.observations import CAMERAS, WORKSPACE, visible_points
-from gomp.envs.observer import PartialClouds, surface_sample
+from gomp.envs.observer import SAMPLES, PartialClouds, surface_sample
 from tests.test_observations import on_table, surface_distance
 
 
 def observer(mesh: trimesh.Trimesh, envs: int, **config) -> PartialClouds:
     points, normals = surface_sample(mesh)
     clouds = PartialClouds(envs, **config)
-    clouds.set_objects(np.repeat(points[None], envs, 0), np.repeat(normals[None], envs, 0))
+    clouds.set_objects(points, normals, np.arange(envs))
     return clouds
 
 
@@ -51,7 +51,7 @@ def test_the_seen_surface_agrees_with_the_ray_cast(name, ycb_mesh):
         mesh = trimesh.load(ycb_mesh("025_mug"), force="mesh")
     poses = np.stack([on_table(mesh, Rotation.from_euler("xz", [a, b], degrees=True).as_matrix(), (0.5, 0.05))
                       for a, b in [(0, 0), (90, 40), (90, 200)]])
-    every = observer(mesh, len(poses), depth_noise=0.0, count=4096 * len(CAMERAS))  # every seen sample, no draw
+    every = observer(mesh, len(poses), depth_noise=0.0, count=SAMPLES * len(CAMERAS), candidates=SAMPLES)  # all seen, no draw
     clouds, seen = every(poses)
     for i, T in enumerate(poses):
         observed, hits = clouds[i, :seen[i]].double().numpy(), ray_cast_hits(mesh, T)

@@ -236,7 +236,7 @@ class GompEnv(VecEnv):
             self.field.diagonal[i] = obj.diagonal * physics.scale
             self.points[i] = obj.points * physics.scale
             if self.observer is not None:
-                self.observer.set_objects(obj.surface[0][None] * physics.scale, obj.surface[1][None], [i])
+                self.observer.set_objects(obj.surface[0] * physics.scale, obj.surface[1], [i])
             self.previous_action[i] = 0.0
             self.episode_length_buf[i] = 0
             self.returns[i] = 0.0

@@ -1,14 +1,18 @@
-"""The student's partial clouds for N environments at once, by z-buffering dense surface samples.
+"""The student's partial clouds for N environments at once, from visibility tables.
 
 `partial_cloud` (observations.py) ray-casts each camera's 19,200 rays at the mesh: about 11 ms
-an object, too slow for 64 environments at 10 Hz. Here each object carries a dense area-uniform
-sample of its surface with normals, fixed at the start. A step moves every sample to its
-environment's pose, keeps those facing each camera, projects them into its pixels and keeps, per
-pixel, those within `DEPTH_TOLERANCE` of the nearest (the z-buffer, one `scatter_reduce` for all
-environments and cameras); then depth noise along the ray, the workspace crop and 512 points
-drawn per environment, as `partial_cloud` does. What a pixel sees is then a sample point, not
-the exact ray hit: the clouds agree with the ray cast to about a pixel's footprint (BENCHMARKS.md,
-issue 19). The arm does not occlude here (see `PartialClouds`).
+an object, too slow for 64 environments at 10 Hz. What a camera sees of a rigid object, apart
+from the arm, depends on the direction it looks at the object from, in the object's frame: the
+cameras are 0.75 m away and the objects at most 0.3 m across, so the direction from the eye
+to the object's centre stands for all of its rays (within ±11°). So each object carries a dense
+area-uniform sample of its surface with normals and, computed once, a table of which samples
+are seen from each of `DIRECTIONS` view directions (an orthographic z-buffer per direction:
+samples facing the view and within `DEPTH_TOLERANCE` of their pixel's nearest). A step then only
+looks up each camera's nearest direction, takes a random subset of the samples as candidates,
+keeps the seen ones inside the camera's image and the workspace, moves each along its ray by
+the depth noise and draws 512, as `partial_cloud` does. The clouds agree with the ray cast to
+about a pixel's footprint (BENCHMARKS.md, issue 19). The arm does not occlude (see
+`PartialClouds`).
 """
 
 from __future__ import annotations
@@ -21,14 +25,19 @@ from gomp.envs.observations import CAMERAS, DEPTH_NOISE, WORKSPACE, Camera
 from gomp_data.shards import OBSERVATION_POINTS
 
 SAMPLES = 4096
-"""Surface samples per object: a few per z-buffer pixel's footprint (about 1 cm at 0.75 m) on a
-box of the size of the largest primitives, so that the front surface leaves no holes for the
-back to show through."""
-DOWNSAMPLE = 2
-"""The z-buffer has every second row and column of the cameras' pixels (80 × 60)."""
+"""Surface samples per object: a few per pixel footprint (5 mm) on the largest primitives, so
+that the front surface leaves no holes for the back to show through."""
+DIRECTIONS = 3
+"""Subdivisions of the icosphere whose 642 vertices are the tabled view directions (about 8°
+apart: the nearest is within 4° of any)."""
+PIXEL = 0.005
+"""The tables' pixel (m): the cameras' footprint at 0.75 m (2 tan 21° / 120 of it)."""
 DEPTH_TOLERANCE = 0.005
-"""Samples within this distance (m, per unit of DOWNSAMPLE) of a pixel's nearest one count as
-seen: a pixel's footprint, over which a surface seen obliquely spans that much depth."""
+"""Samples within this depth (m) of their pixel's nearest count as seen: over a pixel's
+footprint a surface seen obliquely spans about that much."""
+CANDIDATES = 1536
+"""Samples tried per camera and step: about a third of them face a camera, so three cameras'
+candidates give about 1,500 seen points to draw the 512 from."""
 
 
 def surface_sample(mesh: trimesh.Trimesh, count: int = SAMPLES, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -37,11 +46,39 @@ def surface_sample(mesh: trimesh.Trimesh, count: int = SAMPLES, seed: int = 0) -
     return np.asarray(points), np.asarray(mesh.face_normals[faces])
 
 
-class _Projection:
-    """The cameras as one linear map: world points to each camera's (forward, right, up)
-    coordinates, and the pixel grid (every `downsample`-th of the cameras' pixels)."""
+def view_directions(subdivisions: int = DIRECTIONS) -> torch.Tensor:
+    """Unit view directions spread evenly over the sphere [K,3]."""
+    return torch.tensor(trimesh.creation.icosphere(subdivisions).vertices, dtype=torch.float32)
 
-    def __init__(self, cameras: tuple[Camera, ...], downsample: int) -> None:
+
+def visibility(points: torch.Tensor, normals: torch.Tensor, directions: torch.Tensor, pixel: float = PIXEL,
+               tolerance: float = DEPTH_TOLERANCE, chunk: int = 64) -> torch.Tensor:
+    """Which samples [P,3] (normals [P,3]) a camera looking along each direction [K,3] sees,
+    self-occlusion included [K,P] bool: an orthographic z-buffer per direction."""
+    points = points - points.mean(0)
+    radius = float(points.norm(dim=1).max())
+    cells = 2 * int(np.ceil(radius / pixel)) + 1
+    seen = []
+    for d in directions.split(chunk):
+        helper = torch.where((d[:, 2:].abs() < 0.9), torch.tensor([0.0, 0.0, 1.0]), torch.tensor([1.0, 0.0, 0.0]))
+        e1 = torch.nn.functional.normalize(torch.cross(d, helper, dim=1), dim=1)
+        e2 = torch.cross(d, e1, dim=1)
+        u = (points @ e1.T / pixel).round().long() + cells // 2  # [P,k]
+        v = (points @ e2.T / pixel).round().long() + cells // 2
+        depth = points @ d.T
+        facing = normals @ d.T < 0
+        flat = torch.arange(len(d)) * cells * cells + v * cells + u
+        flat = torch.where(facing, flat, len(d) * cells * cells)
+        nearest = torch.full((len(d) * cells * cells + 1,), torch.inf).scatter_reduce_(0, flat.reshape(-1), depth.reshape(-1), "amin")
+        seen.append((facing & (depth <= nearest[flat] + tolerance)).T)
+    return torch.cat(seen)
+
+
+class _Cameras:
+    """The cameras as tensors: eyes, one map from world points to every camera's (forward,
+    right, up) coordinates, and the image's half extents (tangents)."""
+
+    def __init__(self, cameras: tuple[Camera, ...]) -> None:
         first = cameras[0]
         if any((c.width, c.height, c.fov_y_deg) != (first.width, first.height, first.fov_y_deg) for c in cameras):
             raise ValueError("the cameras must share one image size and field of view")
@@ -54,83 +91,81 @@ class _Projection:
             eyes.append(eye)
             axes.append(np.stack([forward, right, np.cross(right, forward)]))
         self.eyes = torch.tensor(np.stack(eyes), dtype=torch.float32)  # [C,3]
-        matrix = torch.tensor(np.concatenate(axes), dtype=torch.float32).T  # [3, 3C]: world → every camera's axes
-        self.matrix, self.shift = matrix, (self.eyes[:, None, :] @ matrix.view(3, -1, 3).permute(1, 0, 2)).reshape(-1)
-        self.cameras = len(cameras)
-        self.width, self.height = first.width // downsample, first.height // downsample
-        half_h = float(np.tan(np.radians(first.fov_y_deg) / 2))
-        self.scale = ((self.width - 1) / (2 * half_h * first.width / first.height), (self.height - 1) / (2 * half_h))
+        self.matrix = torch.tensor(np.concatenate(axes), dtype=torch.float32).T  # [3,3C]: world → each camera's axes
+        self.shift = torch.einsum("ck,kca->ca", self.eyes, self.matrix.view(3, len(cameras), 3)).reshape(-1)
+        self.half_h = float(np.tan(np.radians(first.fov_y_deg) / 2))
+        self.half_w = self.half_h * first.width / first.height
 
-    def pixels(self, world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """World points [N,P,3] → for each camera [N,P,C]: the pixel index within that
-        camera's image (−1 outside it) and the distance from the eye."""
-        local = (world @ self.matrix - self.shift).view(*world.shape[:2], self.cameras, 3)  # forward, right, up
-        depth = local[..., 0].clamp_min(1e-6)
-        u = (local[..., 1] / depth * self.scale[0] + (self.width - 1) / 2).round_()
-        v = (local[..., 2] / depth * self.scale[1] + (self.height - 1) / 2).round_()
-        inside = (local[..., 0] > 0) & (u >= 0) & (u < self.width) & (v >= 0) & (v < self.height)
-        return torch.where(inside, v * self.width + u, -1.0).long(), local.norm(dim=-1)
+    def in_image(self, world: torch.Tensor) -> torch.Tensor:
+        """Whether points [N,M,3] are in each camera's image [N,M,C]."""
+        local = (world @ self.matrix - self.shift).view(*world.shape[:2], len(self.eyes), 3)  # forward, right, up
+        ahead = local[..., 0].clamp_min(1e-6)
+        return ((local[..., 0] > 0) & ((local[..., 1] / ahead).abs() <= self.half_w)
+                & ((local[..., 2] / ahead).abs() <= self.half_h))
 
 
 class PartialClouds:
-    """Partial clouds of N environments' objects, each environment given its object's surface
-    sample (`set_objects`) and, every step, its pose. Torch on the CPU, float32.
+    """Partial clouds of N environments' objects: `set_objects` gives environments their
+    object's surface sample (its visibility table is computed once per distinct sample), a call
+    the poses. Torch on the CPU, float32.
 
-    The arm's occlusion is left out: sampling its links densely enough to occlude (about 0.5 m²
-    of surface) would cost several times the object's samples; the paper's student sees the arm
-    in its cameras, ours sees the object unobstructed."""
+    The arm's occlusion is left out: the tables hold the object's own, and the arm moves; the
+    paper's student sees the arm in its cameras, ours sees the object unobstructed."""
 
     def __init__(self, num_envs: int, cameras: tuple[Camera, ...] = CAMERAS, count: int = OBSERVATION_POINTS,
-                 depth_noise: float = DEPTH_NOISE, tolerance: float = DEPTH_TOLERANCE, downsample: int = DOWNSAMPLE,
-                 seed: int = 0) -> None:
-        self.num_envs, self.count, self.depth_noise, self.tolerance = num_envs, count, depth_noise, tolerance * downsample
-        self.projection = _Projection(cameras, downsample)
-        self.points = torch.zeros(num_envs, 1, 3)
-        self.normals = torch.zeros(num_envs, 1, 3)
+                 depth_noise: float = DEPTH_NOISE, candidates: int = CANDIDATES, seed: int = 0) -> None:
+        self.count, self.depth_noise, self.candidates = count, depth_noise, candidates
+        self.cameras = _Cameras(cameras)
+        self.directions = view_directions()
         self.generator = torch.Generator().manual_seed(seed)
         self.low, self.high = (torch.tensor(bound, dtype=torch.float32) for bound in WORKSPACE)
-        pixels = self.projection.width * self.projection.height
-        self.offsets = (torch.arange(num_envs)[:, None, None] * cameras.__len__() + torch.arange(len(cameras))) * pixels
-        self.nearest = torch.empty(num_envs * len(cameras) * pixels + 1)
-        """The z-buffer of every environment's cameras, flat, and one slot for what no pixel sees."""
+        self.keys: list[bytes] = []
+        """The distinct surface samples (their bytes), in the order of the tables below."""
+        self.points = self.centroids = self.seen = None
+        """Per distinct sample: points [O,P,3], centroid [O,3], visibility [O,K,P]."""
+        self.object = torch.zeros(num_envs, dtype=torch.long)
+        """Each environment's sample (an index into the tables)."""
 
-    def set_objects(self, points: np.ndarray, normals: np.ndarray, env_ids: np.ndarray | None = None) -> None:
-        """Surface samples [n,P,3] and normals [n,P,3] (object frame) of environments `env_ids`
-        (all by default); every environment's sample has the same P."""
-        ids = slice(None) if env_ids is None else torch.as_tensor(env_ids)
-        points, normals = torch.as_tensor(points, dtype=torch.float32), torch.as_tensor(normals, dtype=torch.float32)
-        if self.points.shape[1] != points.shape[1]:
-            self.points = torch.zeros(self.num_envs, points.shape[1], 3)
-            self.normals = torch.zeros(self.num_envs, points.shape[1], 3)
-        self.points[ids], self.normals[ids] = points, normals
+    def set_objects(self, points: np.ndarray, normals: np.ndarray, env_ids) -> None:
+        """Environments `env_ids` show the object of this surface sample [P,3] with normals
+        [P,3] (object frame; one P for every object)."""
+        key = np.ascontiguousarray(points, dtype=np.float32).tobytes()
+        if key not in self.keys:
+            p, n = torch.as_tensor(points, dtype=torch.float32), torch.as_tensor(normals, dtype=torch.float32)
+            table = (p[None], p.mean(0)[None], visibility(p, n, self.directions)[None])
+            self.points, self.centroids, self.seen = (
+                table if self.points is None else
+                (torch.cat([old, new]) for old, new in zip((self.points, self.centroids, self.seen), table)))
+            self.keys.append(key)
+        self.object[torch.as_tensor(env_ids)] = self.keys.index(key)
 
     def __call__(self, T_world_obj: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The clouds [N,count,3] (world frame) at poses [N,4,4], and how many samples each
-        environment's cameras saw inside the workspace [N] (0: an empty view, its cloud zeros)."""
+        """The clouds [N,count,3] (world frame) at poses [N,4,4], and how many candidate points
+        each environment's cameras saw [N] (0: an empty view, its cloud zeros)."""
         T = torch.as_tensor(T_world_obj, dtype=torch.float32)
-        R, t = T[:, :3, :3].transpose(1, 2), T[:, None, :3, 3]
-        world = torch.baddbmm(t, self.points, R)  # [N,P,3]
-        normals = torch.bmm(self.normals, R)
-        index, distance = self.projection.pixels(world)  # [N,P,C]
-        facing = (normals * world).sum(-1, keepdim=True) < normals @ self.projection.eyes.T  # n·(p − eye) < 0
-        inside = ((world >= self.low) & (world <= self.high)).all(-1, keepdim=True)
-        flat = torch.where((index >= 0) & facing & inside, index + self.offsets, len(self.nearest) - 1)
-        self.nearest.fill_(torch.inf).scatter_reduce_(0, flat.view(-1), distance.view(-1), "amin")
-        seen = (flat < len(self.nearest) - 1) & (distance <= self.nearest[flat] + self.tolerance)
-        return self._draw(world, distance, seen)
+        R, t = T[:, :3, :3], T[:, None, :3, 3]
+        centre = (self.centroids[self.object][:, None] @ R.transpose(1, 2) + t)[:, 0]
+        looking = torch.nn.functional.normalize(centre[:, None] - self.cameras.eyes, dim=-1)  # [N,C,3], world
+        nearest = (looking @ R @ self.directions.T).argmax(-1)  # [N,C]: the tabled direction, object frame
+        tried = torch.randperm(self.points.shape[1], generator=self.generator)[:self.candidates]
+        world = torch.baddbmm(t, self.points.index_select(1, tried)[self.object], R.transpose(1, 2))  # [N,M,3]
+        seen = self.seen[self.object[:, None], nearest].index_select(2, tried).transpose(1, 2)  # [N,M,C]
+        seen &= self.cameras.in_image(world) & ((world >= self.low) & (world <= self.high)).all(-1, keepdim=True)
+        return self._draw(world, seen)
 
-    def _draw(self, world: torch.Tensor, distance: torch.Tensor, seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """`count` of each environment's seen (sample, camera) pairs, distinct while there are
-        enough, then repeats (as `observations.resample`), each moved along its camera's ray by
-        the depth noise."""
-        n, p, c = seen.shape
-        seen = seen.view(n, p * c)
-        keys = torch.rand(seen.shape, generator=self.generator) + seen.float()  # seen pairs first, in random order
-        chosen = keys.topk(self.count, dim=1).indices
+    def _draw(self, world: torch.Tensor, seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """`count` of each environment's seen (candidate, camera) pairs: the first ones, the
+        candidates being a random subset in random order, then repeats when fewer were seen (as
+        `observations.resample`), each moved along its camera's ray by the depth noise."""
+        n, m, c = seen.shape
+        seen = seen.reshape(n, m * c)
+        rank = seen.cumsum(1) - 1
+        take = seen & (rank < self.count)
+        chosen = torch.zeros(n, self.count + 1, dtype=torch.long)
+        chosen.scatter_(1, torch.where(take, rank, self.count), torch.arange(m * c).expand(n, -1))
         visible = seen.sum(1)
-        chosen = chosen.gather(1, torch.arange(self.count)[None] % visible.clamp_min(1)[:, None])
+        chosen = chosen[:, :self.count].gather(1, torch.arange(self.count)[None] % visible.clamp_min(1)[:, None])
         points = world.gather(1, (chosen // c)[..., None].expand(-1, -1, 3))
-        ray = points - self.projection.eyes[chosen % c]
-        noise = torch.randn(chosen.shape, generator=self.generator) * self.depth_noise
-        clouds = points + ray * (noise / distance.view(n, p * c).gather(1, chosen))[..., None]
-        return clouds.masked_fill((visible == 0)[:, None, None], 0.0), visible
+        ray = torch.nn.functional.normalize(points - self.cameras.eyes[chosen % c], dim=-1)
+        noise = torch.randn(chosen.shape, generator=self.generator)[..., None] * self.depth_noise
+        return (points + ray * noise).masked_fill((visible == 0)[:, None, None], 0.0), visible
