@@ -19,7 +19,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from gomp.runners.field_eval import PoseResults, auroc, choose_epsilon, summary, write_report
-from gomp.field.network import FieldNet, grasp_poses, loss, targets
+from gomp.field.network import FieldNet
+from gomp.modules.graspability import grasp_poses, graspability_loss, targets
 from gomp.runners.field import TrainConfig, load, samples, train
 from gomp_data import shards
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
@@ -61,12 +62,12 @@ def test_rotation_loss_is_the_same_for_a_grasp_and_its_half_turn():
     turned = T.copy()
     turned[:, :3, :2] *= -1  # the same Panda grasp, turned by π about its approach axis
     prediction = {k: v + 0.01 for k, v in targets(np.zeros(8), T).items()}
-    same, _ = loss(prediction, targets(np.zeros(8), T))
-    half_turn, parts = loss(prediction, targets(np.zeros(8), turned))
+    same, _ = graspability_loss(prediction, targets(np.zeros(8), T))
+    half_turn, parts = graspability_loss(prediction, targets(np.zeros(8), turned))
     assert float(same) == pytest.approx(float(half_turn)) and parts["rotation"] == pytest.approx(1e-4, rel=1e-3)
     other = T.copy()
     other[:, :3, 0], other[:, :3, 1] = T[:, :3, 1], -T[:, :3, 0]  # a quarter turn is a different grasp
-    assert loss(prediction, targets(np.zeros(8), other))[1]["rotation"] > 0.1
+    assert graspability_loss(prediction, targets(np.zeros(8), other))[1]["rotation"] > 0.1
 
 
 def test_grasp_poses_invert_the_6d_targets():
@@ -136,8 +137,8 @@ def test_training_lowers_both_losses_and_the_checkpoint_reloads(sets, trained):
     assert meta["shards"] == {s["path"]: s["sha256"] for s in sets.shards}
     clouds, target = samples(sets, meta["training_objects"], 24, seed=0)
     with torch.no_grad():
-        trained, _ = loss(net(clouds), target)
-        untrained, _ = loss(FieldNet().eval()(clouds), target)
+        trained, _ = graspability_loss(net(clouds), target)
+        untrained, _ = graspability_loss(FieldNet().eval()(clouds), target)
     assert float(trained) < 0.7 * float(untrained)
 
 

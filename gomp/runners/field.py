@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gomp.field.network import FieldNet, FieldNetConfig, loss, targets
+from gomp.field.network import FieldNet, FieldNetConfig
+from gomp.modules.graspability import graspability_loss, targets
 from gomp.envs.observations import partial_cloud
 from gomp.field.states import object_states
 from gomp_data.errors import ConfigError
@@ -63,7 +64,7 @@ def evaluate(net: FieldNet, clouds: torch.Tensor, target: dict[str, torch.Tensor
     total = 0.0
     with torch.no_grad():
         for idx in _batches(len(clouds), batch_size, None):
-            value, _ = loss(net(clouds[idx]), {k: v[idx] for k, v in target.items()})
+            value, _ = graspability_loss(net(clouds[idx]), {k: v[idx] for k, v in target.items()})
             total += float(value) * len(idx)
     return total / len(clouds)
 
@@ -91,7 +92,7 @@ def train(sets: GraspSets, out: Path, config: TrainConfig = TrainConfig(), net_c
         net.train()
         running = 0.0
         for idx in _batches(len(train_x), config.batch_size, generator):
-            value, _ = loss(net(train_x[idx]), {k: v[idx] for k, v in train_y.items()})
+            value, _ = graspability_loss(net(train_x[idx]), {k: v[idx] for k, v in train_y.items()})
             optimiser.zero_grad()
             value.backward()
             optimiser.step()

@@ -24,7 +24,8 @@ import torch
 from scipy.stats import rankdata
 
 from gomp.field import EPSILON
-from gomp.field.network import FieldNet, grasp_poses
+from gomp.field.network import FieldNet
+from gomp.modules.graspability import grasp_poses
 from gomp.envs.observations import partial_cloud
 from gomp.field.states import object_states
 from gomp_data.seeds import derive_seed
