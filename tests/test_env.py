@@ -14,7 +14,7 @@ from gomp.envs.gomp_env import EnvConfig, GompEnv
 from gomp.envs.initial import InitialParams
 from gomp.field import SUCCESS_BONUS, GraspabilityField, reaching_reward, total_reward
 from gomp_data import shards
-from gomp_data.poses import to_qpos
+from gomp_data.poses import from_rotation_6d, to_qpos
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
 
 CONFIG = dict(episode_steps=6, initial=InitialParams(drops=32, grasps_tried=8), threads=2)
@@ -46,6 +46,7 @@ def test_the_vecenv_contract(env):
     assert isinstance(obs, TensorDict) and obs.batch_size == torch.Size([4])
     assert obs["policy"].dtype == torch.float32 and obs["policy"].shape == (4, 7 + 7 + 9 + 6 + 9 + 6)
     assert obs["cloud"].shape == (4, 512, 3) and obs["privileged"].shape == (4, 11)
+    assert obs["proprio"].shape == (4, 7 + 3 + 6 + 6) and obs["graspability"].shape == (4, 1 + 3 + 6)
     assert env.num_actions == 6 and env.max_episode_length == 6
     for step in range(1, 7):
         obs, reward, done, extras = env.step(torch.zeros(4, 6))
@@ -191,3 +192,19 @@ def test_the_students_partial_cloud_is_on_the_object(build, monkeypatch, tmp_pat
                 assert np.percentile(cKDTree(full).query(partial)[0], 90) < 0.02  # the full cloud is a sparser sample
     finally:
         env.close()
+
+
+def test_the_students_grasp_target_is_a_reference_grasp_moved_with_the_object(env, build):
+    """`graspability`: d̄ as the critic sees it, and a grasp that, taken back into the object's
+    frame, is one of the build's reference grasps at the episode's scale."""
+    env.step(torch.rand(4, 6) * 2 - 1)
+    obs, state = env.get_observations(), env._state()
+    record = shards.open(str(build)).record("cracker_box")
+    grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)
+    torch.testing.assert_close(obs["graspability"][:, 0], obs["privileged"][:, 1])
+    for i in range(4):
+        target = obs["graspability"][i].double().numpy()
+        local = np.linalg.inv(state["T_obj"][i]) @ from_rotation_6d(target[None, 4:], target[None, 1:4])[0]
+        scaled = grasps.copy()
+        scaled[:, :3, 3] *= env.physics[i].scale
+        assert np.abs(scaled - local).max(axis=(1, 2)).min() < 1e-4

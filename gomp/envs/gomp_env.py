@@ -120,6 +120,8 @@ class GompEnv(VecEnv):
                                        torch.zeros(num_envs, len(self.objects[0].keypoints), 3, dtype=torch.float64),
                                        torch.ones(num_envs, dtype=torch.float64), torch.zeros(num_envs, G, dtype=torch.bool))
         self.points = np.zeros((num_envs, self.objects[0].points.shape[0], 3))
+        self.ref_grasps = torch.eye(4, dtype=torch.float64).repeat(num_envs, G, 1, 1)
+        """Each reference's grasp in the object frame, at the episode's scale [N, G, 4, 4]."""
         self.physics: list[Physics | None] = [None] * num_envs
         self.observer = PartialClouds(num_envs, seed=seed) if self.cfg.partial_cloud else None
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=self.device)
@@ -143,17 +145,24 @@ class GompEnv(VecEnv):
         """Groups: `policy`, the teacher's state (joint positions and velocities, TCP position and
         6D rotation, previous action, object position, 6D rotation, linear and angular velocity);
         `cloud`, the object's full point cloud (N, 512, 3), world frame; `privileged`, for the
-        critic only: d̃, d̄ and the nearest reference's position and 6D rotation; with
-        `partial_cloud`, `partial`, the student's (N, 512, 3)."""
+        critic only: d̃, d̄ and the nearest reference's position and 6D rotation; for the
+        student, `proprio` (joint positions, TCP position and 6D rotation, previous action),
+        `graspability` (its targets: d̄, and the nearest reference's grasp moved with the
+        object, position and 6D rotation) and, with `partial_cloud`, `partial`, the cameras'
+        partial cloud (N, 512, 3)."""
         return self._observations(self._state())
 
     def _observations(self, state: dict[str, np.ndarray]) -> TensorDict:
+        proprio = np.concatenate([state["q"], state["tcp"], rotation_6d(state["T_tcp"]), self.previous_action], axis=1)
         policy = np.concatenate([state["q"], state["qvel"], state["tcp"], rotation_6d(state["T_tcp"]), self.previous_action,
                                  state["T_obj"][:, :3, 3], rotation_6d(state["T_obj"]), state["linvel"], state["angvel"]], axis=1)
-        nearest = self.field.refs[torch.arange(self.num_envs), self.field.anchor].numpy()  # the field's i*, now
-        privileged = np.concatenate([self.field.previous.numpy()[:, None], (self.field.previous / self.field.diagonal).numpy()[:, None],
-                                     nearest[:, :3, 3], rotation_6d(nearest)], axis=1)
-        groups = {"policy": policy, "cloud": self._cloud(state["T_obj"]), "privileged": privileged}
+        envs = torch.arange(self.num_envs)
+        nearest = self.field.refs[envs, self.field.anchor].numpy()  # the field's i*, now
+        dbar = (self.field.previous / self.field.diagonal).numpy()[:, None]
+        privileged = np.concatenate([self.field.previous.numpy()[:, None], dbar, nearest[:, :3, 3], rotation_6d(nearest)], axis=1)
+        grasp = state["T_obj"] @ self.ref_grasps[envs, self.field.anchor].numpy()  # i*'s grasp moved with the object
+        groups = {"policy": policy, "proprio": proprio, "cloud": self._cloud(state["T_obj"]), "privileged": privileged,
+                  "graspability": np.concatenate([dbar, grasp[:, :3, 3], rotation_6d(grasp)], axis=1)}
         if self.observer is not None:
             groups["partial"] = self.observer(state["T_obj"])[0]
         return TensorDict({k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in groups.items()},
@@ -232,6 +241,8 @@ class GompEnv(VecEnv):
             refs[:, 2, 3] *= physics.scale
             G = len(refs)
             self.field.refs[i, :G], self.field.mask[i] = torch.from_numpy(refs), torch.arange(self.field.mask.shape[1]) < G
+            self.ref_grasps[i, :G] = torch.from_numpy(obj.ref_grasps)
+            self.ref_grasps[i, :G, :3, 3] *= physics.scale  # a grasp in the object frame moves with the scaled surface
             self.field.keypoints[i] = torch.from_numpy(obj.keypoints * physics.scale)
             self.field.diagonal[i] = obj.diagonal * physics.scale
             self.points[i] = obj.points * physics.scale
@@ -285,6 +296,7 @@ class _Object:
         self.object_id = object_id
         self.initial = cached(record, obj, cfg.initial, regrasp, default_cache_dir() / "initial-states")
         self.refs = np.asarray(record["ref_T_world_obj"], dtype=np.float64)
+        self.ref_grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)
         self.keypoints = np.asarray(record["keypoints"], dtype=np.float64)
         self.diagonal = float(np.linalg.norm(np.asarray(record["bbox_max"], dtype=np.float64) - record["bbox_min"]))
         self.points = np.asarray(record["observation_points"], dtype=np.float64)

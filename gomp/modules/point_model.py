@@ -56,11 +56,7 @@ class PointCloudModel(MLPModel):
         return torch.cat([super().get_latent(obs), *clouds], dim=-1)
 
     def _get_obs_dim(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str) -> tuple[list[str], int]:
-        """The flat groups and their width for the parent; the (B, P, 3) groups kept apart."""
-        flat = [g for g in obs_groups[obs_set] if obs[g].dim() == 2]
-        self.cloud_groups = [g for g in obs_groups[obs_set] if obs[g].dim() == 3 and obs[g].shape[-1] == 3]
-        if len(flat) + len(self.cloud_groups) != len(obs_groups[obs_set]):
-            raise ValueError(f"{obs_set}: every group must be (B, D) or a (B, P, 3) point cloud")
+        flat, self.cloud_groups = split_groups(obs, obs_groups[obs_set], obs_set)
         return flat, sum(obs[g].shape[-1] for g in flat)
 
     def _get_latent_dim(self) -> int:
@@ -71,3 +67,13 @@ class PointCloudModel(MLPModel):
 
     def as_onnx(self) -> nn.Module:
         raise NotImplementedError("the point encoder has no ONNX export; load the checkpoint with torch.load")
+
+
+def split_groups(obs: TensorDict, groups: list[str], obs_set: str) -> tuple[list[str], list[str]]:
+    """An observation set's (B, D) groups, which rsl_rl's models concatenate and normalise, and
+    its (B, P, 3) point-cloud groups, which go through an encoder."""
+    flat = [g for g in groups if obs[g].dim() == 2]
+    clouds = [g for g in groups if obs[g].dim() == 3 and obs[g].shape[-1] == 3]
+    if len(flat) + len(clouds) != len(groups):
+        raise ValueError(f"{obs_set}: every group must be (B, D) or a (B, P, 3) point cloud")
+    return flat, clouds
