@@ -9,7 +9,8 @@ from gomp_data.cli.console import console, open_sets, progress, usage_error, war
 app = typer.Typer(help="Train on graspable sets built by gomp-data.", no_args_is_help=True, add_completion=False)
 
 
-TASKS = ("field", "teacher")
+TASKS = ("field", "teacher", "student")
+"""What `gomp train` trains; `gomp eval` evaluates the first two."""
 
 
 def _check_task(task: str, allowed: tuple[str, ...] = TASKS) -> None:
@@ -28,7 +29,8 @@ def version() -> None:
 @app.command()
 def train(
     graspsets: str = typer.Option(..., "--graspsets", help="A build folder or fsspec URL (file://, http(s)://, s3://, ...)."),
-    task: str = typer.Option("field", "--task", help="field: the graspability-field network; teacher: the PPO teacher."),
+    task: str = typer.Option("field", "--task", help="field: the graspability-field network; teacher: the PPO teacher; "
+                                                     "student: the recurrent student, distilled from --teacher."),
     out: Path = typer.Option(..., "--out", help="field: checkpoint file (.pt), its loss plot beside it; teacher: a folder."),
     epochs: int = typer.Option(30, "--epochs", min=1, help="field: epochs."),
     states: int = typer.Option(200, "--states", min=2, help="field: states per object."),
@@ -39,6 +41,8 @@ def train(
     robot: Path = typer.Option(None, "--robot", exists=True, dir_okay=False,
                                help="teacher: a Panda MJCF in place of the project's arm (e.g. MuJoCo Menagerie's panda.xml)."),
     robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site, the gripper frame at the grasp centre."),
+    teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
+                                 help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Train on a build's graspable sets (its training split; the field is selected on its validation split)."""
@@ -47,6 +51,8 @@ def train(
     if task == "teacher":
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
                        _robot(robot, robot_site))
+    elif task == "student":
+        _train_student(sets, out, teacher, envs, iterations, resume, seed)
     else:
         _train_field(sets, out, epochs, states, seed)
 
@@ -69,6 +75,41 @@ def _train_field(sets, out: Path, epochs: int, states: int, seed: int) -> None:
     console.print(f"best validation loss {min(history['validation']):.4f}: {out} (losses: {out.with_suffix('.png')})")
 
 
+def _check_run_folder(out: Path, resume: bool, task: str) -> None:
+    """A policy run writes a folder; `--resume` needs a checkpoint in it."""
+    from gomp.runners.teacher import latest_checkpoint
+
+    if out.suffix == ".pt":
+        raise usage_error(f"--out {out}: the {task} writes a folder (checkpoints, curve, TensorBoard logs), not a .pt file")
+    if resume and (not out.is_dir() or latest_checkpoint(out) is None):
+        raise usage_error(f"--resume: no checkpoint (model_<iteration>.pt) in {out}")
+
+
+def _train_student(sets, out: Path, teacher: Path | None, envs: int, iterations: int, resume: bool, seed: int) -> None:
+    from gomp.runners.student import StudentConfig, train as train_student
+    from gomp_data.errors import GompDataError
+
+    if teacher is None:
+        raise usage_error("--task student needs --teacher CKPT (DIR/teacher.pt of gomp train --task teacher)")
+    _check_run_folder(out, resume, "student")
+    with progress() as bar:
+        task_id = bar.add_task("distillation iterations (drawing initial states first)", total=iterations)
+
+        def report(it: int, point: dict) -> None:
+            bar.update(task_id, completed=it + 1, description=f"iteration {it}  action {point['action']:.4f}  "
+                                                               f"d̄ {point['distance']:.4f}")
+
+        try:
+            curve = train_student(sets, out, teacher, StudentConfig(envs=envs, iterations=iterations, seed=seed),
+                                  resume=resume, progress=report)
+        except (GompDataError, ValueError) as e:
+            raise usage_error(str(e))
+    last = curve[-1]
+    console.print(f"iteration {last['iteration']}: MSE(action) {last['action']:.4f}, Huber(d̄) {last['distance']:.4f}, "
+                  f"MSE(position) {last['position']:.5f}, MSE(6D) {last['rotation']:.4f}; checkpoints, curve.png and "
+                  f"TensorBoard logs in {out}")
+
+
 def _robot(robot: Path | None, site: str) -> dict:
     """The environment's robot options: a file (absolute, as the checkpoint records it) and its site."""
     return {"robot": str(robot.resolve()), "robot_site": site} if robot else {}
@@ -76,13 +117,10 @@ def _robot(robot: Path | None, site: str) -> dict:
 
 def _train_teacher(sets, out: Path, envs: int, iterations: int, objects: list[str] | None, resume: bool, seed: int,
                    robot: dict) -> None:
-    from gomp.runners.teacher import TeacherConfig, latest_checkpoint, train as train_teacher
+    from gomp.runners.teacher import TeacherConfig, train as train_teacher
     from gomp_data.errors import GompDataError
 
-    if out.suffix == ".pt":
-        raise usage_error(f"--out {out}: the teacher writes a folder (checkpoints, curve, TensorBoard logs), not a .pt file")
-    if resume and (not out.is_dir() or latest_checkpoint(out) is None):
-        raise usage_error(f"--resume: no checkpoint (model_<iteration>.pt) in {out}")
+    _check_run_folder(out, resume, "teacher")
     unknown = sorted(set(objects or []) - set(sets.object_ids))
     if unknown:
         raise usage_error(f"--objects: {', '.join(unknown)} not in {sets.url} (objects with references only)")
@@ -122,7 +160,7 @@ def eval_(
 ) -> None:
     """Evaluate a trained network on a build's objects: the field's transition signal at rest
     (MuJoCo grasp trials), or the teacher's episodes from non-graspable poses."""
-    _check_task(task)
+    _check_task(task, ("field", "teacher"))
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
     if task == "teacher":
         _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,

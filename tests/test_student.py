@@ -1,7 +1,13 @@
-"""The student's network (as rsl_rl's distillation calls it) and the paper's distillation loss
-on hand-made batches."""
+"""The student's network (as rsl_rl's distillation calls it), the paper's distillation loss on
+hand-made batches, and a short distillation run that checkpoints and resumes."""
 
 from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,10 +15,16 @@ import torch
 from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
+from gomp.envs.initial import InitialParams
 from gomp.modules.graspability import targets
 from gomp.modules.student import StudentModel, student_loss
+from gomp.runners.student import StudentConfig, train
+from gomp.runners.teacher import TeacherConfig, read_policy, train as teacher_train
+from gomp_data import shards
 
 GROUPS = {"student": ["proprio", "partial"]}
+ENV = dict(episode_steps=12, initial=InitialParams(drops=32, grasps_tried=8))
+GOMP = str(Path(sys.executable).with_name("gomp"))
 GAUSSIAN = {"class_name": "GaussianDistribution", "init_std": 1.0}
 
 
@@ -59,3 +71,48 @@ def test_the_student_remembers_until_its_environment_is_done():
     torch.testing.assert_close(third[0], first[0])
     assert not torch.allclose(third[1:], first[1:])
 
+
+
+@pytest.fixture(scope="module")
+def teacher(primitives_build, tmp_path_factory):
+    """A one-iteration teacher on the one-object build (what it knows does not matter here)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("GOMP_DATA_CACHE", str(tmp_path_factory.mktemp("cache")))
+        sets = shards.open(str(primitives_build(["cracker_box"], seed=5)))
+        out = tmp_path_factory.mktemp("teacher") / "run"
+        teacher_train(sets, out, TeacherConfig(envs=2, iterations=1, save_interval=1, mini_batches=1), **ENV)
+        yield sets, out / "teacher.pt"
+
+
+def test_a_short_distillation_trains_the_student_on_the_papers_loss_and_resumes(teacher, tmp_path):
+    sets, teacher_path = teacher
+    out = tmp_path / "student"
+    config = StudentConfig(envs=2, iterations=2, save_interval=1)
+    curve = train(sets, out, teacher_path, config, **ENV)
+    assert [c["iteration"] for c in curve] == [0, 1]
+    assert all(c[k] > 0 for c in curve for k in ("action", "distance", "position", "rotation"))
+    saved = torch.load(out / "model_1.pt", weights_only=False)
+    labelled = read_policy(teacher_path)["actor_state_dict"]
+    assert all(torch.equal(saved["teacher_state_dict"][k], labelled[k]) for k in labelled)  # the teacher only labels
+    resumed = train(sets, out, teacher_path, StudentConfig(envs=2, iterations=3, save_interval=1), resume=True, **ENV)
+    assert [c["iteration"] for c in resumed] == [0, 1, 2]
+    after = torch.load(out / "model_2.pt", weights_only=False)
+    assert any(not torch.equal(saved["student_state_dict"][k], after["student_state_dict"][k]) for k in after["student_state_dict"])
+    exported = torch.load(out / "student.pt", weights_only=False)
+    assert exported["iteration"] == 2 and exported["obs_groups"]["student"] == ["proprio", "partial"]
+    assert (out / "curve.png").stat().st_size > 0 and json.loads((out / "student.json").read_text())["task"] == "student"
+
+
+def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
+    sets, teacher_path = teacher
+    env = os.environ | {"GOMP_DATA_CACHE": str(tmp_path / "cache")}
+    missing = subprocess.run([GOMP, "train", "--graspsets", sets.url, "--task", "student", "--out", str(tmp_path / "s")],
+                             capture_output=True, text=True, env=env)
+    assert missing.returncode == 2 and "needs --teacher" in " ".join((missing.stdout + missing.stderr).split())
+    done = subprocess.run([GOMP, "train", "--graspsets", sets.url, "--task", "student", "--teacher", str(teacher_path),
+                           "--out", str(tmp_path / "s"), "--envs", "2", "--iterations", "1"], capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    assert "MSE(action)" in done.stdout and (tmp_path / "s" / "student.pt").is_file()
+    refused = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt")],
+                             capture_output=True, text=True, env=env)
+    assert refused.returncode == 2  # the closed loop is not built yet: a usage error, not a traceback
