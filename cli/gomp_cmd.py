@@ -10,7 +10,6 @@ app = typer.Typer(help="Train on graspable sets built by gomp-data.", no_args_is
 
 
 TASKS = ("field", "teacher", "student")
-"""What `gomp train` trains; `gomp eval` evaluates the first two."""
 
 
 def _check_task(task: str, allowed: tuple[str, ...] = TASKS) -> None:
@@ -147,7 +146,8 @@ def eval_(
     graspsets: str = typer.Option(None, "--graspsets", help="The build to evaluate on; default: the one the checkpoint was trained on."),
     split: str = typer.Option(None, "--split", help="field: test (default), validation, training or all; "
                                                   "teacher: seen, unseen or all (default)."),
-    task: str = typer.Option("field", "--task", help="field: the transition-signal validation; teacher: the paper's Table 1."),
+    task: str = typer.Option("field", "--task", help="field: the transition-signal validation; teacher: the paper's Table 1; "
+                                                     "student: the closed loop, the paper's Table 2."),
     out: Path = typer.Option(None, "--out", help="Report path stem (.json, .png, .npz); default: beside the checkpoint."),
     poses: int = typer.Option(100, "--poses", min=0, help="field: random orientations dropped per object."),
     perturbed: int = typer.Option(50, "--perturbed", min=0, help="field: perturbed references per object."),
@@ -159,14 +159,65 @@ def eval_(
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Evaluate a trained network on a build's objects: the field's transition signal at rest
-    (MuJoCo grasp trials), or the teacher's episodes from non-graspable poses."""
-    _check_task(task, ("field", "teacher"))
+    (MuJoCo grasp trials), the teacher's episodes from non-graspable poses, or the student's
+    closed loop (manipulate, stop, grasp)."""
+    _check_task(task)
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
-    if task == "teacher":
+    if task == "student":
+        _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed)
+    elif task == "teacher":
         _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,
                       _robot(robot, robot_site))
     else:
         _eval_field(checkpoint, graspsets, split or "test", out, poses, perturbed, seed)
+
+
+def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, seed: int) -> None:
+    import json
+
+    from rich.table import Table
+
+    from gomp.runners.student_eval import LoopConfig, evaluate, read_student
+    from gomp_data.errors import GompDataError
+
+    if split not in ("seen", "unseen", "all"):
+        raise usage_error(f"--split {split!r}: for the student, choose seen, unseen or all")
+    try:
+        student = read_student(checkpoint)
+    except GompDataError as e:
+        raise usage_error(str(e))
+    sets = open_sets(graspsets or student["graspsets"])
+    seen = set(student["training_objects"])
+    objects = [i for i in sets.object_ids if split == "all" or (i in seen) == (split == "seen")]
+    if not objects:
+        raise usage_error(f"{sets.url}: no {split} object with references")
+    with progress() as bar:
+        task_id = bar.add_task("closed-loop episodes (drawing initial states first)", total=len(objects) * episodes)
+        try:
+            report = evaluate(student, sets, objects, LoopConfig(episodes=episodes, seed=seed),
+                              progress=lambda k: bar.update(task_id, advance=k))
+        except (GompDataError, ValueError) as e:
+            raise usage_error(str(e))
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(report, indent=1) + "\n")
+    for object_id, reason in report["left_out"].items():
+        warn(f"{object_id} left out: {reason}")
+    table = Table(title=f"student at iteration {report['checkpoint_iteration']}: stop when d̄ < {report['epsilon']} "
+                        f"for {report['window']} steps")
+    for column in ("objects", "episodes", "manipulation", "grasp after stop", "total", "direct grasp", "time to a grasp"):
+        table.add_column(column, no_wrap=True)
+
+    def rate(value) -> str:
+        return "—" if value is None else f"{value:.1%}"
+
+    for name, s in [(n, report[n]) for n in ("seen", "unseen", "overall")] + [
+            (f"  {o} ({'seen' if s['seen'] else 'unseen'})", s) for o, s in report["objects"].items()]:
+        if s["episodes"]:
+            time = "—" if s["average_time_s"] is None else f"{s['average_time_s']:.1f} s"
+            table.add_row(name, str(s["episodes"]), rate(s["success_rate"]), rate(s["grasp_success_after_stop"]),
+                          rate(s["total_success_rate"]), rate(s["direct_grasp_success_rate"]), time)
+    console.print(table)
+    console.print(f"report {json_path}")
 
 
 def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, out: Path,

@@ -18,9 +18,12 @@ from tensordict import TensorDict
 from gomp.envs.initial import InitialParams
 from gomp.modules.graspability import targets
 from gomp.modules.student import StudentModel, student_loss
+from gomp.envs import GompEnv
 from gomp.runners.student import StudentConfig, train
+from gomp.runners.student_eval import LoopConfig, _run
 from gomp.runners.teacher import TeacherConfig, read_policy, train as teacher_train
 from gomp_data import shards
+from gomp_data.sim import RegraspParams, TopDownRegrasp
 
 GROUPS = {"student": ["proprio", "partial"]}
 ENV = dict(episode_steps=12, initial=InitialParams(drops=32, grasps_tried=8))
@@ -113,6 +116,52 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
                            "--out", str(tmp_path / "s"), "--envs", "2", "--iterations", "1"], capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr
     assert "MSE(action)" in done.stdout and (tmp_path / "s" / "student.pt").is_file()
-    refused = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt")],
-                             capture_output=True, text=True, env=env)
-    assert refused.returncode == 2  # the closed loop is not built yet: a usage error, not a traceback
+    report = tmp_path / "loop.json"
+    loop = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt"),
+                           "--episodes", "2", "--json", str(report)], capture_output=True, text=True, env=env)
+    assert loop.returncode == 0, loop.stderr
+    result = json.loads(report.read_text())
+    for key in ("success_rate", "grasp_success_after_stop", "total_success_rate", "direct_grasp_success_rate", "average_time_s"):
+        assert key in result["overall"] and key in result["objects"]["cracker_box"]
+    assert result["overall"]["episodes"] == 2 and "stop when d̄ < 0.1 for 5 steps" in loop.stdout
+    wrong = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(teacher_path)], capture_output=True, text=True, env=env)
+    assert wrong.returncode == 2 and "not a student file" in " ".join((wrong.stdout + wrong.stderr).split())
+
+
+class ScriptedGraspability:
+    """Stands in for the student's network in the loop: zero actions and a d̄ each environment
+    reads off its own script, one value a step of its episode (the last repeated)."""
+
+    def __init__(self, scripts: list[list[float]]) -> None:
+        self.scripts, self.step = scripts, np.zeros(len(scripts), dtype=int)
+        self.graspability: dict[str, torch.Tensor] = {}
+
+    def __call__(self, obs):
+        n = len(self.scripts)
+        dbar = [script[min(k, len(script) - 1)] for script, k in zip(self.scripts, self.step)]
+        self.step += 1
+        self.graspability = {"dbar": torch.tensor(dbar), "position": torch.tensor([[0.5, 0.0, 0.1]]).repeat(n, 1),
+                             "rotation6d": torch.tensor([[1.0, 0, 0, 0, -1, 0]]).repeat(n, 1)}
+        return torch.zeros(n, 6)
+
+    def reset(self, dones=None) -> None:
+        self.step[slice(None) if dones is None else dones.numpy().astype(bool)] = 0
+
+
+def test_the_stopping_rule_ends_an_episode_exactly_when_its_window_holds(teacher, monkeypatch, tmp_path):
+    """K = 3, ε = 0.1: an environment whose d̄ falls below ε at its second step stops at its
+    fourth, the first whose last three are all below; one that never falls runs to the
+    time-out and counts as neither stopped nor grasped."""
+    sets, _ = teacher
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path / "cache"))
+    env = GompEnv(sets, 2, objects=["cracker_box"], partial_cloud=True, end_at_success=False, scales=(1.0,), **ENV)
+    try:
+        trials = {"cracker_box": TopDownRegrasp(env.objects[0].scene.obj, RegraspParams.from_build(sets.manifest["build"]))}
+        scripts = [[0.5, 0.05, 0.2, 0.05, 0.05, 0.05], [0.5]]
+        episodes = _run(env, ScriptedGraspability(scripts), trials, np.array([2, 1]), LoopConfig(epsilon=0.1, window=3), None)
+    finally:
+        env.close()
+    stops = [e for e in episodes if e["env"] == 0]
+    assert [e["stopped"] for e in stops] == [True, True] and [e["steps"] for e in stops] == [5, 5]  # below at 3, 4, 5
+    never = [e for e in episodes if e["env"] == 1]
+    assert len(never) == 1 and not never[0]["stopped"] and not never[0]["grasp_success"] and never[0]["steps"] == 12

@@ -76,6 +76,9 @@ class EnvConfig:
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
     initial: InitialParams = field(default_factory=InitialParams)
     success_bonus: float = SUCCESS_BONUS
+    end_at_success: bool = True
+    """End an episode when the object reaches a reference at rest (training, the teacher's
+    evaluation). The closed loop turns it off: there the student's own stopping rule ends it."""
     partial_cloud: bool = False
     """Add the student's observation group `partial`: the three cameras' fused partial cloud of
     the object, 512 points with depth noise (`observer.PartialClouds`)."""
@@ -181,7 +184,7 @@ class GompEnv(VecEnv):
         speeds = torch.from_numpy(np.linalg.norm(state["linvel"], axis=1)), torch.from_numpy(np.linalg.norm(state["angvel"], axis=1))
         unstable |= torch.from_numpy(np.abs(state["T_obj"][:, :3, 3]).max(1) > FAR) | (speeds[0] > FAST)
         tolerances = replace(SUCCESS, linvel=self.rest_speeds[0], angvel=self.rest_speeds[1])
-        success = is_success(poses, self.field.refs, *speeds, self.field.mask, tolerances) & ~unstable
+        success = is_success(poses, self.field.refs, *speeds, self.field.mask, tolerances) & ~unstable & self.cfg.end_at_success
         off = torch.from_numpy(self._off_table(state["T_obj"])) & ~unstable
         reward = total_reward(reaching_reward(self.reach, reach_now), manip.reward) + self.cfg.success_bonus * success
         reward = reward.masked_fill(unstable, 0.0)
@@ -206,6 +209,11 @@ class GompEnv(VecEnv):
         self._reset(np.flatnonzero(done.numpy()))
         observations = self.get_observations() if done.any() else self._observations(state)
         return observations, reward.float().to(self.device), done.to(self.device), extras
+
+    def reset_envs(self, ids) -> None:
+        """Start new episodes in environments `ids` now (the closed loop, after a stop); the
+        ended ones are not recorded in `episodes`."""
+        self._reset(np.asarray(ids, dtype=int))
 
     def set_stage(self, rest_speeds: tuple[float, float], action_scale: tuple[float, float]) -> None:
         """The curricula: the speeds below which a near pose is at rest, the action's size."""

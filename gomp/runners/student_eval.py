@@ -1,0 +1,160 @@
+"""The closed loop (paper §4.5 and Table 2, in simulation): the student manipulates until its own
+graspability says stop, then the predicted grasp is executed from the top.
+
+Each episode starts from a non-graspable resting pose, at the objects' own scale (the grasp
+trial's). Every step the student acts on its partial cloud and predicts d̄ and a grasp; when
+max(d̄ over the last K steps) < ε (`gomp.field.StoppingRule`) the episode stops there: the pose
+counts as a manipulation success when it is within the paper's tolerances of any reference and
+at rest, and the predicted grasp is tried in the library's top-down re-grasp trial (open
+gripper clear of the object, close, lift, fingertips above the table). An episode that leaves
+the workspace or reaches 300 steps without stopping fails both. Beside it, the direct grasp: the
+student's first prediction tried at the initial pose, without manipulation. Reported per object,
+seen and unseen: `success_rate` (manipulation), `grasp_success_after_stop`,
+`total_success_rate`, `direct_grasp_success_rate`, `average_time_s` (to a stop that grasped).
+"""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from rsl_rl.utils import resolve_class
+
+from gomp.envs import GompEnv
+from gomp.field import EPSILON, WINDOW, StoppingRule, is_success
+from gomp.modules.graspability import grasp_poses
+from gomp.runners.teacher import REST_SPEEDS
+from gomp.runners.teacher_eval import quotas
+from gomp_data.errors import ConfigError
+from gomp_data.shards import GraspSets
+from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    episodes: int = 20
+    """Per object."""
+    envs_per_object: int = 4
+    epsilon: float = EPSILON
+    window: int = WINDOW
+    seed: int = 0
+
+
+def read_student(path: Path) -> dict:
+    """A student file (`gomp.runners.student.export`); ConfigError when it is not one."""
+    try:
+        data = torch.load(path, weights_only=False, map_location="cpu")
+    except (OSError, EOFError, RuntimeError, pickle.UnpicklingError) as e:
+        raise ConfigError(f"{path}: not a student file ({e})") from e
+    if not isinstance(data, dict) or not {"student_state_dict", "student_cfg"} <= set(data):
+        raise ConfigError(f"{path}: not a student file (DIR/student.pt of gomp train --task student)")
+    return data
+
+
+def build_student(student: dict, obs) -> torch.nn.Module:
+    model_class, cfg = resolve_class(dict(student["student_cfg"]))
+    model = model_class(obs, student["obs_groups"], "student", 6, **cfg)
+    model.load_state_dict(student["student_state_dict"])
+    return model.eval()
+
+
+def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopConfig = LoopConfig(), progress=None) -> dict:
+    """The report: overall, seen, unseen, per object, every episode, with ε and K."""
+    env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed, partial_cloud=True,
+                  end_at_success=False, scales=(1.0,), **student.get("env", {}))
+    try:
+        env.set_stage(REST_SPEEDS[1], tuple(student["action_scale"]))
+        trials = {o.object_id: TopDownRegrasp(o.scene.obj, RegraspParams.from_build(sets.manifest["build"])) for o in env.objects}
+        episodes = _run(env, build_student(student, env.get_observations()), trials, quotas(env, config.episodes), config, progress)
+        left_out = env.left_out
+    finally:
+        env.close()
+    seen = set(student.get("training_objects", []))
+    period = env.cfg.control_period
+    return {"checkpoint_iteration": student["iteration"], "graspsets": sets.url, "epsilon": config.epsilon,
+            "window": config.window, "episodes_per_object": config.episodes, "left_out": left_out,
+            "overall": summary(episodes, period), "seen": summary([e for e in episodes if e["object_id"] in seen], period),
+            "unseen": summary([e for e in episodes if e["object_id"] not in seen], period),
+            "objects": {o: summary([e for e in episodes if e["object_id"] == o], period) | {"seen": o in seen}
+                        for o in sorted({e["object_id"] for e in episodes})},
+            "episodes": episodes}
+
+
+def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarray, config: LoopConfig, progress) -> list[dict]:
+    """Step every environment until it has run its quota of episodes."""
+    n = env.num_envs
+    rule = StoppingRule(n, config.window, config.epsilon)
+    count, started = np.zeros(n, dtype=int), np.ones(n, dtype=bool)
+    direct = np.zeros(n, dtype=bool)
+    kept: list[dict] = []
+    obs = env.get_observations()
+    model.reset()
+    while (count < quota).any():
+        with torch.no_grad():  # not inference mode: the memory of finished episodes is zeroed in place
+            actions = model(obs)
+        dbar, grasps = model.graspability["dbar"], grasp_poses(model.graspability)
+        state = env._state()
+        poses = state["T_obj"]
+        if started.any():  # the direct grasp, at each new episode's first view
+            direct[started] = _try(trials, env, np.flatnonzero(started), poses, grasps)
+            started[:] = False
+        stop = (rule.update(dbar) & torch.from_numpy(count < quota)).numpy()
+        ended = np.flatnonzero(stop)
+        if len(ended):
+            at_rest = is_success(torch.from_numpy(poses[ended]), env.field.refs[ended], *(
+                torch.from_numpy(np.linalg.norm(state[k][ended], axis=1)) for k in ("linvel", "angvel")), env.field.mask[ended])
+            held = _try(trials, env, ended, poses, grasps)
+            for j, i in enumerate(ended):
+                kept.append(_episode(env, i, True, bool(at_rest[j]), bool(held[j]), bool(direct[i]), int(env.episode_length_buf[i])))
+            actions[torch.from_numpy(stop)] = 0.0  # reset below: this step's action is not theirs
+        obs, _, done, _ = env.step(actions)
+        for episode in env.episodes:  # left the workspace, timed out or blew up without stopping
+            i = episode["env"]
+            if count[i] < quota[i] and not stop[i]:
+                kept.append(_episode(env, i, False, False, False, bool(direct[i]), episode["steps"]) | {"unstable": episode["unstable"]})
+        env.episodes.clear()
+        finished = stop | done.numpy()
+        count += finished & (count < quota)
+        if len(ended):
+            env.reset_envs(ended)
+            obs = env.get_observations()
+        if finished.any():
+            model.reset(torch.from_numpy(finished))
+            rule.reset(torch.from_numpy(np.flatnonzero(finished)))
+            started |= finished
+            if progress:
+                progress(int(finished.sum()))
+    return [e for e in kept if not e.get("unstable")]
+
+
+def _try(trials: dict[str, TopDownRegrasp], env: GompEnv, ids: np.ndarray, poses: np.ndarray, grasps: np.ndarray) -> np.ndarray:
+    """Whether each environment's predicted grasp holds its object at its pose (the trial, per object)."""
+    held = np.zeros(len(ids), dtype=bool)
+    for object_id, trial in trials.items():
+        mine = np.array([env.slot[i].object_id == object_id for i in ids])
+        if mine.any():
+            held[mine] = trial.run(poses[ids[mine]], grasps[ids[mine]])[1]
+    return held
+
+
+def _episode(env: GompEnv, i: int, stopped: bool, manipulated: bool, grasped: bool, direct: bool, steps: int) -> dict:
+    return {"env": int(i), "object_id": env.slot[i].object_id, "stopped": stopped, "manipulation_success": manipulated,
+            "grasp_success": grasped, "direct_grasp_success": direct, "steps": steps}
+
+
+def summary(episodes: list[dict], control_period: float) -> dict:
+    """The paper's Table 2 columns over these episodes, with the direct grasp beside them."""
+    if not episodes:
+        return {"episodes": 0, "success_rate": None, "grasp_success_after_stop": None, "total_success_rate": None,
+                "direct_grasp_success_rate": None, "average_time_s": None}
+    stopped = [e for e in episodes if e["stopped"]]
+    times = [e["steps"] * control_period for e in episodes if e["grasp_success"]]
+    return {"episodes": len(episodes), "stopped": len(stopped),
+            "success_rate": float(np.mean([e["manipulation_success"] for e in episodes])),
+            "grasp_success_after_stop": float(np.mean([e["grasp_success"] for e in stopped])) if stopped else None,
+            "total_success_rate": float(np.mean([e["grasp_success"] for e in episodes])),
+            "direct_grasp_success_rate": float(np.mean([e["direct_grasp_success"] for e in episodes])),
+            "average_time_s": float(np.mean(times)) if times else None}
