@@ -172,6 +172,25 @@ def eval_(
         _eval_field(checkpoint, graspsets, split or "test", out, poses, perturbed, seed)
 
 
+def _policy_and_objects(read, checkpoint: Path, graspsets: str | None, split: str, task: str):
+    """A policy file (`read`), the build to run it on (its own by default) and the objects of
+    `split` there: seen (those it trained on), unseen, or all; a usage error for each misfit."""
+    from gomp_data.errors import GompDataError
+
+    if split not in ("seen", "unseen", "all"):
+        raise usage_error(f"--split {split!r}: for the {task}, choose seen, unseen or all")
+    try:
+        policy = read(checkpoint)
+    except GompDataError as e:
+        raise usage_error(str(e))
+    sets = open_sets(graspsets or policy["graspsets"])
+    seen = set(policy["training_objects"])
+    objects = [i for i in sets.object_ids if split == "all" or (i in seen) == (split == "seen")]
+    if not objects:
+        raise usage_error(f"{sets.url}: no {split} object with references")
+    return policy, sets, objects
+
+
 def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, seed: int) -> None:
     import json
 
@@ -180,17 +199,7 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
     from gomp.runners.student_eval import LoopConfig, evaluate, read_student
     from gomp_data.errors import GompDataError
 
-    if split not in ("seen", "unseen", "all"):
-        raise usage_error(f"--split {split!r}: for the student, choose seen, unseen or all")
-    try:
-        student = read_student(checkpoint)
-    except GompDataError as e:
-        raise usage_error(str(e))
-    sets = open_sets(graspsets or student["graspsets"])
-    seen = set(student["training_objects"])
-    objects = [i for i in sets.object_ids if split == "all" or (i in seen) == (split == "seen")]
-    if not objects:
-        raise usage_error(f"{sets.url}: no {split} object with references")
+    student, sets, objects = _policy_and_objects(read_student, checkpoint, graspsets, split, "student")
     with progress() as bar:
         task_id = bar.add_task("closed-loop episodes (drawing initial states first)", total=len(objects) * episodes)
         try:
@@ -231,17 +240,7 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
     from gomp_data.errors import GompDataError
     from gomp_data.render import render_episodes
 
-    if split not in ("seen", "unseen", "all"):
-        raise usage_error(f"--split {split!r}: for the teacher, choose seen, unseen or all")
-    try:
-        policy = read_policy(checkpoint)
-    except GompDataError as e:
-        raise usage_error(str(e))
-    sets = open_sets(graspsets or policy["graspsets"])
-    seen = set(policy["training_objects"])
-    objects = [i for i in sets.object_ids if split == "all" or (i in seen) == (split == "seen")]
-    if not objects:
-        raise usage_error(f"{sets.url}: no {split} object with references")
+    policy, sets, objects = _policy_and_objects(read_policy, checkpoint, graspsets, split, "teacher")
     config = EvalConfig(episodes=episodes, seed=seed)
     with progress() as bar:
         task_id = bar.add_task("episodes (drawing initial states first)", total=len(objects) * episodes)

@@ -26,7 +26,7 @@ from rsl_rl.runners import DistillationRunner
 
 from gomp.envs import GompEnv
 from gomp.modules.student import student_loss
-from gomp.runners.teacher import REST_SPEEDS, latest_checkpoint, read_policy
+from gomp.runners.teacher import REST_SPEEDS, ended_episodes, read_policy, record, resumed, run_to
 from gomp_data.errors import ConfigError
 from gomp_data.files import atomic_path, atomic_write_text
 from gomp_data.plots import plot_losses
@@ -134,30 +134,16 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, teacher: dict, config: Stud
     runner = DistillationRunner(env, cfg, log_dir=str(out), device="cpu")
     runner.alg.teacher.load_state_dict(teacher["actor_state_dict"])
     runner.alg.teacher_loaded = True
-    curve_path = out / "curve.json"
-    curve: list[dict] = []
-    checkpoint = latest_checkpoint(out) if resume else None
-    if checkpoint is not None:
-        runner.load(str(checkpoint))
-        if curve_path.exists():
-            curve = [c for c in json.loads(curve_path.read_text()) if c["iteration"] <= runner.current_learning_iteration]
-    done = 0 if runner.current_learning_iteration is None else runner.current_learning_iteration + 1
+    curve, done = resumed(runner, out, resume)
 
     def after_iteration(runner: DistillationRunner, it: int, losses: dict, stats: dict) -> None:
-        episodes = list(env.episodes)
-        env.episodes.clear()
+        episodes = ended_episodes(env)
         point = {"iteration": it, "episodes": len(episodes), **losses,
                  "success_rate": float(np.mean([e["success"] for e in episodes])) if episodes else None}
-        curve.append(point)
-        if it % config.save_interval == 0 or it == config.iterations - 1:
-            write_curve(curve, out)
-            export(runner, cfg, meta, it, out / POLICY)
-        if progress:
-            progress(it, point)
+        record(point, curve, progress, lambda: (write_curve(curve, out), export(runner, cfg, meta, it, out / POLICY)),
+               it % config.save_interval == 0 or it == config.iterations - 1)
 
-    runner.iteration_callbacks.append(after_iteration)
-    if done < config.iterations:
-        runner.learn(config.iterations - done, init_at_random_ep_len=done == 0)
+    run_to(runner, config.iterations, done, after_iteration)
     write_curve(curve, out)
     return curve
 

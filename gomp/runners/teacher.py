@@ -114,34 +114,57 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
             "shards": {s["path"]: s["sha256"] for s in sets.shards}}
     atomic_write_text(out / "teacher.json", json.dumps(meta, indent=2) + "\n")
     runner = OnPolicyRunner(env, runner_config(config), log_dir=str(out), device="cpu")
-    curve_path = out / "curve.json"
+    curve, done = resumed(runner, out, resume)
+    env.set_stage(*stage(done, config))
+
+    def after_iteration(runner: OnPolicyRunner, it: int, losses: dict, stats: dict) -> None:
+        episodes = ended_episodes(env)
+        point = {"iteration": it, "episodes": len(episodes), "rest_speeds": env.rest_speeds, "action_scale": env.action_scale,
+                 **episode_statistics(episodes)}
+        env.set_stage(*stage(it + 1, config))
+        record(point, curve, progress, lambda: (write_curve(curve, out), export(runner, env, meta, it, out / POLICY)),
+               it % config.save_interval == 0 or it == config.iterations - 1)
+
+    run_to(runner, config.iterations, done, after_iteration)
+    write_curve(curve, out)
+    return curve
+
+
+def resumed(runner: OnPolicyRunner, out: Path, resume: bool) -> tuple[list[dict], int]:
+    """With `resume`, the newest checkpoint in `out` loaded and the curve up to it; the curve so
+    far and the next iteration to run."""
     curve: list[dict] = []
     checkpoint = latest_checkpoint(out) if resume else None
     if checkpoint is not None:
         runner.load(str(checkpoint))
-        if curve_path.exists():
-            curve = [c for c in json.loads(curve_path.read_text()) if c["iteration"] <= runner.current_learning_iteration]
-    done = 0 if runner.current_learning_iteration is None else runner.current_learning_iteration + 1
-    env.set_stage(*stage(done, config))
+        if (out / "curve.json").exists():
+            curve = [c for c in json.loads((out / "curve.json").read_text()) if c["iteration"] <= runner.current_learning_iteration]
+    return curve, 0 if runner.current_learning_iteration is None else runner.current_learning_iteration + 1
 
-    def after_iteration(runner: OnPolicyRunner, it: int, losses: dict, stats: dict) -> None:
-        episodes = list(env.episodes)
-        env.episodes.clear()
-        point = {"iteration": it, "episodes": len(episodes), "rest_speeds": env.rest_speeds, "action_scale": env.action_scale,
-                 **episode_statistics(episodes)}
-        curve.append(point)
-        env.set_stage(*stage(it + 1, config))
-        if it % config.save_interval == 0 or it == config.iterations - 1:
-            write_curve(curve, out)
-            export(runner, env, meta, it, out / POLICY)
-        if progress:
-            progress(it, point)
 
+def ended_episodes(env: GompEnv) -> list[dict]:
+    """The episodes that ended since the last call (the environment's record, emptied)."""
+    episodes = list(env.episodes)
+    env.episodes.clear()
+    return episodes
+
+
+def record(point: dict, curve: list[dict], progress: Callable[[int, dict], None] | None, save: Callable[[], object],
+           due: bool) -> None:
+    """An iteration's point on the curve, saved when `due`, reported to `progress`."""
+    curve.append(point)
+    if due:
+        save()
+    if progress:
+        progress(point["iteration"], point)
+
+
+def run_to(runner: OnPolicyRunner, iterations: int, done: int, after_iteration) -> None:
+    """rsl_rl's learning loop from iteration `done` to `iterations`, `after_iteration` called
+    after each; a fresh run starts its environments at random episode lengths."""
     runner.iteration_callbacks.append(after_iteration)
-    if done < config.iterations:
-        runner.learn(config.iterations - done, init_at_random_ep_len=done == 0)
-    write_curve(curve, out)
-    return curve
+    if done < iterations:
+        runner.learn(iterations - done, init_at_random_ep_len=done == 0)
 
 
 TURNED = 45.0
