@@ -40,6 +40,8 @@ def train(
     robot: Path = typer.Option(None, "--robot", exists=True, dir_okay=False,
                                help="teacher: a Panda MJCF in place of the project's arm (e.g. MuJoCo Menagerie's panda.xml)."),
     robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site, the gripper frame at the grasp centre."),
+    starts: str = typer.Option("non-graspable", "--starts",
+                               help="teacher: non-graspable (the task) or perturbed (references pushed aside: a check that it learns)."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
     seed: int = typer.Option(0, "--seed"),
@@ -49,7 +51,7 @@ def train(
     sets = open_sets(graspsets)
     if task == "teacher":
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
-                       _robot(robot, robot_site))
+                       _robot(robot, robot_site) | {"starts": starts})
     elif task == "student":
         _train_student(sets, out, teacher, envs, iterations, resume, seed)
     else:
@@ -115,7 +117,7 @@ def _robot(robot: Path | None, site: str) -> dict:
 
 
 def _train_teacher(sets, out: Path, envs: int, iterations: int, objects: list[str] | None, resume: bool, seed: int,
-                   robot: dict) -> None:
+                   env_config: dict) -> None:
     from gomp.runners.teacher import TeacherConfig, train as train_teacher
     from gomp_data.errors import GompDataError
 
@@ -132,7 +134,7 @@ def _train_teacher(sets, out: Path, envs: int, iterations: int, objects: list[st
 
         try:
             curve = train_teacher(sets, out, TeacherConfig(envs=envs, iterations=iterations, seed=seed), resume=resume,
-                                  objects=objects, progress=report, **robot)
+                                  objects=objects, progress=report, **env_config)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     rates = [c["success_rate"] for c in curve[-20:] if c["success_rate"] is not None]

@@ -208,3 +208,23 @@ def test_the_students_grasp_target_is_a_reference_grasp_moved_with_the_object(en
         scaled = grasps.copy()
         scaled[:, :3, 3] *= env.physics[i].scale
         assert np.abs(scaled - local).max(axis=(1, 2)).min() < 1e-4
+
+
+def test_perturbed_starts_are_references_pushed_out_of_the_tolerances(build, monkeypatch, tmp_path):
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    env = GompEnv(build, 4, seed=2, starts="perturbed", **CONFIG)
+    try:
+        refs = env.field.refs[0].numpy()
+        for _ in range(5):
+            env._reset(np.arange(4))
+            poses, _ = object_state(env)
+            for i, pose in enumerate(poses):
+                scaled = refs.copy()  # the references at this episode's scale, as the field holds them
+                scaled[:, 2, 3] = env.field.refs[i, :, 2, 3].numpy()
+                shift = np.linalg.norm(pose[:2, 3] - scaled[:, :2, 3], axis=1)
+                angle = np.degrees(np.arccos(np.clip((np.trace(scaled[:, :3, :3].transpose(0, 2, 1) @ pose[:3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1)))
+                assert ((shift >= 0.05) | (angle >= 15.0)).all() and shift.min() <= 0.081  # near a reference, not within its tolerances
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="starts="):
+        GompEnv(build, 1, starts="anywhere", **CONFIG)

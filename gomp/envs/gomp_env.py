@@ -39,6 +39,7 @@ from gomp.envs.scene import ArmScene, Physics
 from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, total_reward
 from gomp.envs.observations import WORKSPACE
 from gomp.envs.observer import PartialClouds, surface_sample
+from gomp.field.states import perturbed_references
 from gomp_data import shards
 from gomp_data.files import default_cache_dir
 from gomp_data.gripper import TCP_Z
@@ -76,6 +77,11 @@ class EnvConfig:
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
     initial: InitialParams = field(default_factory=InitialParams)
     success_bonus: float = SUCCESS_BONUS
+    starts: str = "non-graspable"
+    """Where episodes start: "non-graspable", the task (cached resting poses where no top-down
+    grasp works); or "perturbed", a pushing task for checking that a policy learns at all: a
+    reference shifted up to 8 cm on the table and turned up to 90° about the vertical
+    (`gomp.field.states.perturbed_references`), outside the success tolerances."""
     end_at_success: bool = True
     """End an episode when the object reaches a reference at rest (training, the teacher's
     evaluation). The closed loop turns it off: there the student's own stopping rule ends it."""
@@ -96,6 +102,8 @@ class GompEnv(VecEnv):
     def __init__(self, graspsets, num_envs: int, objects: list[str] | None = None, seed: int = 0,
                  device: str = "cpu", **config) -> None:
         self.cfg = EnvConfig(**config)
+        if self.cfg.starts not in ("non-graspable", "perturbed"):
+            raise ValueError(f"starts={self.cfg.starts!r}: choose non-graspable or perturbed")
         self.num_envs, self.num_actions, self.device = num_envs, 6, torch.device(device)
         self.max_episode_length = self.cfg.episode_steps
         sets = graspsets if isinstance(graspsets, shards.GraspSets) else shards.open(str(graspsets))
@@ -241,7 +249,7 @@ class GompEnv(VecEnv):
                               self.rng.uniform(*self.cfg.density), float(self.rng.choice(self.cfg.scales)))
             self.physics[i] = physics
             self.models[i] = obj.scene.model(physics)
-            pose = obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy()
+            pose = self._start(obj)
             pose[2, 3] *= physics.scale  # resting height scales with the object about its centre of mass
             obj.scene.place(self.models[i], self.data[i], pose, self.home_q)
             self.ik.reset(self.data[i], i)
@@ -265,6 +273,16 @@ class GompEnv(VecEnv):
             self.field.reset(torch.from_numpy(state["T_obj"]), index)
             self.start[ids] = state["T_obj"][ids]
             self.reach[index] = torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))[index]
+
+    def _start(self, obj: "_Object") -> np.ndarray:
+        """An episode's initial object pose at the object's own scale (`EnvConfig.starts`)."""
+        if self.cfg.starts == "non-graspable":
+            return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy()
+        candidates = torch.from_numpy(perturbed_references(obj.refs, 16, self.rng))
+        refs = torch.from_numpy(obj.refs)[None].expand(len(candidates), -1, -1, -1)
+        at_rest = torch.zeros(len(candidates))
+        near = is_success(candidates, refs, at_rest, at_rest)  # already within the tolerances of a reference
+        return candidates[int(torch.argmin(near.int()))].numpy().copy()
 
     def _state(self) -> dict[str, np.ndarray]:
         """The arm's and the object's state in every environment, world frame, float64."""
