@@ -30,7 +30,7 @@ from gomp.envs.observations import CAMERAS, WORKSPACE, partial_cloud, visible_po
 from gomp.envs.observer import CANDIDATES, SAMPLES, PartialClouds, surface_sample
 from gomp_data import shards
 
-CONFIGURATIONS = ((SAMPLES, CANDIDATES), (8192, CANDIDATES), (SAMPLES, 1024), (SAMPLES, 3072))
+CONFIGURATIONS = ((SAMPLES, CANDIDATES), (8192, CANDIDATES), (SAMPLES, 1536), (SAMPLES, 3072))
 """(surface samples per object, candidates per camera and step)."""
 
 

@@ -9,8 +9,9 @@ area-uniform sample of its surface with normals and, computed once, a table of w
 are seen from each of `DIRECTIONS` view directions (an orthographic z-buffer per direction:
 samples facing the view and within `DEPTH_TOLERANCE` of their pixel's nearest). A step then only
 looks up each camera's nearest direction, takes a random subset of the samples as candidates,
-keeps the seen ones inside the camera's image and the workspace, moves each along its ray by
-the depth noise and draws 512, as `partial_cloud` does. The clouds agree with the ray cast to
+keeps the seen ones inside the camera's image and the workspace (point by point only for an
+object near an edge of either), moves each along its ray by the depth noise and draws 512, as
+`partial_cloud` does. The clouds agree with the ray cast to
 about a pixel's footprint (BENCHMARKS.md, issue 19). The arm does not occlude (see
 `PartialClouds`).
 """
@@ -35,9 +36,10 @@ PIXEL = 0.005
 DEPTH_TOLERANCE = 0.005
 """Samples within this depth (m) of their pixel's nearest count as seen: over a pixel's
 footprint a surface seen obliquely spans about that much."""
-CANDIDATES = 1536
-"""Samples tried per camera and step: about a third of them face a camera, so three cameras'
-candidates give about 1,500 seen points to draw the 512 from."""
+CANDIDATES = 1024
+"""Samples tried per camera and step: about a third of them are seen by a camera, so three
+cameras' candidates give about 1,100 seen points to draw the 512 from (7.9 ms for 64
+environments, 10.5 ms at 1,536: BENCHMARKS.md, issue 19)."""
 
 
 def surface_sample(mesh: trimesh.Trimesh, count: int = SAMPLES, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -96,6 +98,15 @@ class _Cameras:
         self.half_h = float(np.tan(np.radians(first.fov_y_deg) / 2))
         self.half_w = self.half_h * first.width / first.height
 
+    def sees_whole(self, centre: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
+        """Whether each camera's image holds the whole sphere (centre [N,3], radius [N]) [N,C]:
+        then its points need no test of their own."""
+        local = (centre[:, None] @ self.matrix - self.shift).view(len(centre), len(self.eyes), 3)
+        ahead = local[..., 0] - radius[:, None]
+        margin = radius[:, None] / ahead.clamp_min(1e-6)
+        return ((ahead > 0) & (local[..., 1].abs() / ahead.clamp_min(1e-6) + margin <= self.half_w)
+                & (local[..., 2].abs() / ahead.clamp_min(1e-6) + margin <= self.half_h))
+
     def in_image(self, world: torch.Tensor) -> torch.Tensor:
         """Whether points [N,M,3] are in each camera's image [N,M,C]."""
         local = (world @ self.matrix - self.shift).view(*world.shape[:2], len(self.eyes), 3)  # forward, right, up
@@ -121,8 +132,8 @@ class PartialClouds:
         self.low, self.high = (torch.tensor(bound, dtype=torch.float32) for bound in WORKSPACE)
         self.keys: list[bytes] = []
         """The distinct surface samples (their bytes), in the order of the tables below."""
-        self.points = self.centroids = self.seen = None
-        """Per distinct sample: points [O,P,3], centroid [O,3], visibility [O,K,P]."""
+        self.points = self.centroids = self.radii = self.seen = None
+        """Per distinct sample: points [O,P,3], centroid [O,3], radius about it [O], visibility [O,K,P]."""
         self.object = torch.zeros(num_envs, dtype=torch.long)
         """Each environment's sample (an index into the tables)."""
 
@@ -132,10 +143,10 @@ class PartialClouds:
         key = np.ascontiguousarray(points, dtype=np.float32).tobytes()
         if key not in self.keys:
             p, n = torch.as_tensor(points, dtype=torch.float32), torch.as_tensor(normals, dtype=torch.float32)
-            table = (p[None], p.mean(0)[None], visibility(p, n, self.directions)[None])
-            self.points, self.centroids, self.seen = (
+            table = (p[None], p.mean(0)[None], (p - p.mean(0)).norm(dim=1).max()[None], visibility(p, n, self.directions)[None])
+            self.points, self.centroids, self.radii, self.seen = (
                 table if self.points is None else
-                (torch.cat([old, new]) for old, new in zip((self.points, self.centroids, self.seen), table)))
+                (torch.cat([old, new]) for old, new in zip((self.points, self.centroids, self.radii, self.seen), table)))
             self.keys.append(key)
         self.object[torch.as_tensor(env_ids)] = self.keys.index(key)
 
@@ -143,20 +154,30 @@ class PartialClouds:
         """The clouds [N,count,3] (world frame) at poses [N,4,4], and how many candidate points
         each environment's cameras saw [N] (0: an empty view, its cloud zeros)."""
         T = torch.as_tensor(T_world_obj, dtype=torch.float32)
-        R, t = T[:, :3, :3], T[:, None, :3, 3]
-        centre = (self.centroids[self.object][:, None] @ R.transpose(1, 2) + t)[:, 0]
+        R, t = T[:, :3, :3], T[:, :3, 3]
+        centre = torch.einsum("nij,nj->ni", R, self.centroids[self.object]) + t
         looking = torch.nn.functional.normalize(centre[:, None] - self.cameras.eyes, dim=-1)  # [N,C,3], world
         nearest = (looking @ R @ self.directions.T).argmax(-1)  # [N,C]: the tabled direction, object frame
         tried = torch.randperm(self.points.shape[1], generator=self.generator)[:self.candidates]
-        world = torch.baddbmm(t, self.points.index_select(1, tried)[self.object], R.transpose(1, 2))  # [N,M,3]
+        local = self.points.index_select(1, tried)[self.object]  # [N,M,3], object frame
         seen = self.seen[self.object[:, None], nearest].index_select(2, tried).transpose(1, 2)  # [N,M,C]
-        seen &= self.cameras.in_image(world) & ((world >= self.low) & (world <= self.high)).all(-1, keepdim=True)
-        return self._draw(world, seen)
+        radius = self.radii[self.object]
+        whole = self.cameras.sees_whole(centre, radius)
+        boxed = ((centre - radius[:, None] >= self.low) & (centre + radius[:, None] <= self.high))[:, :2].all(-1)
+        z = torch.einsum("nmk,nk->nm", local, R[:, 2]) + t[:, 2:3]
+        seen &= ((z >= self.low[2]) & (z <= self.high[2]))[..., None]  # the table's crop, on the height alone
+        edge = torch.nonzero(~(whole.all(1) & boxed)).view(-1)
+        if len(edge):  # objects near an image's edge or the workspace's: their points one by one
+            world = torch.baddbmm(t[edge, None], local[edge], R[edge].transpose(1, 2))
+            seen[edge] &= ((self.cameras.in_image(world) | whole[edge, None])
+                           & ((world >= self.low) & (world <= self.high)).all(-1, keepdim=True))
+        return self._draw(local, R, t, seen)
 
-    def _draw(self, world: torch.Tensor, seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _draw(self, local: torch.Tensor, R: torch.Tensor, t: torch.Tensor, seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """`count` of each environment's seen (candidate, camera) pairs: the first ones, the
         candidates being a random subset in random order, then repeats when fewer were seen (as
-        `observations.resample`), each moved along its camera's ray by the depth noise."""
+        `observations.resample`), moved to the world (pose R, t) and along their camera's ray by
+        the depth noise."""
         n, m, c = seen.shape
         seen = seen.reshape(n, m * c)
         rank = seen.cumsum(1) - 1
@@ -165,7 +186,7 @@ class PartialClouds:
         chosen.scatter_(1, torch.where(take, rank, self.count), torch.arange(m * c).expand(n, -1))
         visible = seen.sum(1)
         chosen = chosen[:, :self.count].gather(1, torch.arange(self.count)[None] % visible.clamp_min(1)[:, None])
-        points = world.gather(1, (chosen // c)[..., None].expand(-1, -1, 3))
+        points = torch.baddbmm(t[:, None], local.gather(1, (chosen // c)[..., None].expand(-1, -1, 3)), R.transpose(1, 2))
         ray = torch.nn.functional.normalize(points - self.cameras.eyes[chosen % c], dim=-1)
         noise = torch.randn(chosen.shape, generator=self.generator)[..., None] * self.depth_noise
         return (points + ray * noise).masked_fill((visible == 0)[:, None, None], 0.0), visible
