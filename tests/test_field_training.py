@@ -144,11 +144,11 @@ def test_training_lowers_both_losses_and_the_checkpoint_reloads(sets, trained):
 
 def test_cli_refuses_an_unknown_task(tmp_path):
     exe = Path(sys.executable).with_name("gomp")
-    result = subprocess.run([str(exe), "train", "--graspsets", str(tmp_path), "--task", "student", "--out",
+    result = subprocess.run([str(exe), "train", "--graspsets", str(tmp_path), "--task", "oracle", "--out",
                              str(tmp_path / "x.pt")], capture_output=True, text=True)
-    assert result.returncode == 2 and "choose one of field, teacher" in result.stderr
-    result = subprocess.run([str(exe), "eval", "--checkpoint", __file__, "--task", "student"], capture_output=True, text=True)
-    assert result.returncode == 2 and "choose one of field, teacher" in result.stderr
+    assert result.returncode == 2 and "choose one of field, teacher, student" in result.stderr
+    result = subprocess.run([str(exe), "eval", "--checkpoint", __file__, "--task", "oracle"], capture_output=True, text=True)
+    assert result.returncode == 2 and "choose one of field, teacher, student" in result.stderr
 
 
 def undefined_or(value: float):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from gomp import states
+from gomp.field import states
 from gomp_data import shards
 from gomp_data.sim import SimObject
 
