@@ -36,7 +36,7 @@ from gomp.envs.ik import DiffIK
 from gomp.envs.initial import InitialParams, cached
 from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
-from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, total_reward
+from gomp.field import SUCCESS_BONUS, W_MANIP, W_REACH, GraspabilityField, is_success, reaching_reward, total_reward
 from gomp.envs.observations import WORKSPACE
 from gomp.envs.observer import PartialClouds, surface_sample
 from gomp.field.states import perturbed_references
@@ -77,6 +77,8 @@ class EnvConfig:
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
     initial: InitialParams = field(default_factory=InitialParams)
     success_bonus: float = SUCCESS_BONUS
+    reward_weights: tuple[float, float] = (W_REACH, W_MANIP)
+    """w_r and w_m (the paper's 0.2 and 1.0); a diagnostic run may weigh one term alone."""
     starts: str = "non-graspable"
     """Where episodes start: "non-graspable", the task (cached resting poses where no top-down
     grasp works); or "perturbed", a pushing task for checking that a policy learns at all: a
@@ -194,7 +196,8 @@ class GompEnv(VecEnv):
         tolerances = replace(SUCCESS, linvel=self.rest_speeds[0], angvel=self.rest_speeds[1])
         success = is_success(poses, self.field.refs, *speeds, self.field.mask, tolerances) & ~unstable & self.cfg.end_at_success
         off = torch.from_numpy(self._off_table(state["T_obj"])) & ~unstable
-        reward = total_reward(reaching_reward(self.reach, reach_now), manip.reward) + self.cfg.success_bonus * success
+        reward = (total_reward(reaching_reward(self.reach, reach_now), manip.reward, *self.cfg.reward_weights)
+                  + self.cfg.success_bonus * success)
         reward = reward.masked_fill(unstable, 0.0)
         self.reach = reach_now
         self.episode_length_buf += 1
