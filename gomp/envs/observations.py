@@ -34,15 +34,24 @@ class Camera:
     fov_y_deg: float = 42.0
     """Vertical field of view: a D435's depth stream is about 58° × 87°, cropped here to the table."""
 
-    def rays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Ray origins and unit directions, one per pixel (pinhole camera looking at the target)."""
+    def axes(self) -> np.ndarray:
+        """The camera's forward, right and up unit vectors (rows, world frame), z up."""
         eye, target = np.asarray(self.position, dtype=float), np.asarray(self.target, dtype=float)
         forward = (target - eye) / np.linalg.norm(target - eye)
         right = np.cross(forward, [0.0, 0.0, 1.0])
         right /= np.linalg.norm(right)
-        up = np.cross(right, forward)
-        half_h = np.tan(np.radians(self.fov_y_deg) / 2)
-        half_w = half_h * self.width / self.height
+        return np.stack([forward, right, np.cross(right, forward)])
+
+    def half_extents(self) -> tuple[float, float]:
+        """Tangents of the half field of view, horizontal and vertical."""
+        half_h = float(np.tan(np.radians(self.fov_y_deg) / 2))
+        return half_h * self.width / self.height, half_h
+
+    def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ray origins and unit directions, one per pixel (pinhole camera looking at the target)."""
+        eye = np.asarray(self.position, dtype=float)
+        forward, right, up = self.axes()
+        half_w, half_h = self.half_extents()
         u = np.linspace(-half_w, half_w, self.width)
         v = np.linspace(-half_h, half_h, self.height)
         uu, vv = np.meshgrid(u, v)

@@ -84,19 +84,11 @@ class _Cameras:
         first = cameras[0]
         if any((c.width, c.height, c.fov_y_deg) != (first.width, first.height, first.fov_y_deg) for c in cameras):
             raise ValueError("the cameras must share one image size and field of view")
-        eyes, axes = [], []
-        for camera in cameras:
-            eye, target = np.asarray(camera.position, float), np.asarray(camera.target, float)
-            forward = (target - eye) / np.linalg.norm(target - eye)
-            right = np.cross(forward, [0.0, 0.0, 1.0])
-            right /= np.linalg.norm(right)
-            eyes.append(eye)
-            axes.append(np.stack([forward, right, np.cross(right, forward)]))
-        self.eyes = torch.tensor(np.stack(eyes), dtype=torch.float32)  # [C,3]
-        self.matrix = torch.tensor(np.concatenate(axes), dtype=torch.float32).T  # [3,3C]: world → each camera's axes
+        self.eyes = torch.tensor(np.array([c.position for c in cameras]), dtype=torch.float32)  # [C,3]
+        axes = np.concatenate([c.axes() for c in cameras])
+        self.matrix = torch.tensor(axes, dtype=torch.float32).T  # [3,3C]: world → each camera's axes
         self.shift = torch.einsum("ck,kca->ca", self.eyes, self.matrix.view(3, len(cameras), 3)).reshape(-1)
-        self.half_h = float(np.tan(np.radians(first.fov_y_deg) / 2))
-        self.half_w = self.half_h * first.width / first.height
+        self.half_w, self.half_h = first.half_extents()
 
     def sees_whole(self, centre: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
         """Whether each camera's image holds the whole sphere (centre [N,3], radius [N]) [N,C]:
