@@ -70,7 +70,7 @@ def main() -> None:
         list(env.pool.map(lambda i: (mujoco.mj_step(env.models[i], env.data[i], nstep=env.substeps),
                                      mujoco.mj_forward(env.models[i], env.data[i])), range(n)))
 
-    poses = torch.from_numpy(env._state()["T_obj"])
+    poses = torch.from_numpy(env.state()["T_obj"])
     parts = {"ik_ms": 1000 * timed(ik), "physics_ms": 1000 * timed(physics),
              "observations_ms": 1000 * timed(env.get_observations), "field_ms": 1000 * timed(lambda: env.field.step(poses))}
     if env.observer is not None:

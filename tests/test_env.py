@@ -37,7 +37,7 @@ def env(build, monkeypatch, tmp_path):
 
 
 def object_state(env: GompEnv) -> tuple[np.ndarray, np.ndarray]:
-    state = env._state()
+    state = env.state()
     return state["T_obj"], state["tcp"]
 
 
@@ -198,7 +198,7 @@ def test_the_students_grasp_target_is_a_reference_grasp_moved_with_the_object(en
     """`graspability`: d̄ as the critic sees it, and a grasp that, taken back into the object's
     frame, is one of the build's reference grasps at the episode's scale."""
     env.step(torch.rand(4, 6) * 2 - 1)
-    obs, state = env.get_observations(), env._state()
+    obs, state = env.get_observations(), env.state()
     record = shards.open(str(build)).record("cracker_box")
     grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)
     torch.testing.assert_close(obs["graspability"][:, 0], obs["privileged"][:, 1])

@@ -163,7 +163,7 @@ class GompEnv(VecEnv):
         `graspability` (its targets: d̄, and the nearest reference's grasp moved with the
         object, position and 6D rotation) and, with `partial_cloud`, `partial`, the cameras'
         partial cloud (N, 512, 3)."""
-        return self._observations(self._state())
+        return self._observations(self.state())
 
     def _observations(self, state: dict[str, np.ndarray]) -> TensorDict:
         proprio = np.concatenate([state["q"], state["tcp"], rotation_6d(state["T_tcp"]), self.previous_action], axis=1)
@@ -187,7 +187,7 @@ class GompEnv(VecEnv):
         targets = self.ik.targets(self.models, self.data, dpos, drot)
         unstable = torch.tensor(list(self.pool.map(lambda i: self._advance(i, targets[i]), range(self.num_envs))))
         self.previous_action = action
-        state = self._state()
+        state = self.state()
         poses = torch.from_numpy(state["T_obj"])
         manip = self.field.step(poses)
         reach_now = torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))
@@ -271,7 +271,7 @@ class GompEnv(VecEnv):
             self.episode_length_buf[i] = 0
             self.returns[i] = 0.0
         if len(ids):
-            state = self._state()
+            state = self.state()
             index = torch.as_tensor(ids)
             self.field.reset(torch.from_numpy(state["T_obj"]), index)
             self.start[ids] = state["T_obj"][ids]
@@ -287,8 +287,10 @@ class GompEnv(VecEnv):
         near = is_success(candidates, refs, at_rest, at_rest)  # already within the tolerances of a reference
         return candidates[int(torch.argmin(near.int()))].numpy().copy()
 
-    def _state(self) -> dict[str, np.ndarray]:
-        """The arm's and the object's state in every environment, world frame, float64."""
+    def state(self) -> dict[str, np.ndarray]:
+        """The arm's and the object's state in every environment, world frame, float64: what the
+        observations are made of, and the ground truth an evaluation reads (the simulator's
+        side of the environment; a GPU backend would replace it and `_advance`)."""
         qpos = np.stack([d.qpos for d in self.data])
         qvel = np.stack([d.qvel for d in self.data])
         scene = self.objects[0].scene  # every scene has the same layout (checked in __init__)

@@ -96,7 +96,7 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
         with torch.no_grad():  # not inference mode: the memory of finished episodes is zeroed in place
             actions = model(obs)
         dbar, grasps = model.graspability["dbar"], grasp_poses(model.graspability)
-        state = env._state()
+        state = env.state()
         poses = state["T_obj"]
         if started.any():  # the direct grasp, at each new episode's first view
             direct[started] = _try(trials, env, np.flatnonzero(started), poses, grasps)

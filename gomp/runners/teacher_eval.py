@@ -93,7 +93,7 @@ def _run(env: GompEnv, actor, quota: np.ndarray, progress) -> tuple[list[dict], 
     obs = env.get_observations()
     while (count < quota).any():
         due = [i for i in filming if env.episode_length_buf[i] % FRAME_EVERY == 0]
-        state = env._state() if due else None
+        state = env.state() if due else None
         for i in due:
             seconds = int(env.episode_length_buf[i]) * env.cfg.control_period
             films[i]["frames"].append((state["T_obj"][i], _hand(state["T_tcp"][i]), f"{seconds:.0f} s"))
