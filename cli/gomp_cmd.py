@@ -41,7 +41,7 @@ def train(
                                help="teacher: a Panda MJCF in place of the project's arm (e.g. MuJoCo Menagerie's panda.xml)."),
     robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site, the gripper frame at the grasp centre."),
     starts: str = typer.Option("non-graspable", "--starts",
-                               help="teacher: non-graspable (the task) or perturbed (references pushed aside: a check that it learns)."),
+                               help="teacher: non-graspable (the task), perturbed (references pushed aside: a check that it learns) or mixed (either, even odds)."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
     seed: int = typer.Option(0, "--seed"),

@@ -228,3 +228,23 @@ def test_perturbed_starts_are_references_pushed_out_of_the_tolerances(build, mon
         env.close()
     with pytest.raises(ValueError, match="starts="):
         GompEnv(build, 1, starts="anywhere", **CONFIG)
+
+
+def test_mixed_starts_draw_both_kinds(build, monkeypatch, tmp_path):
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    env = GompEnv(build, 4, seed=3, starts="mixed", **CONFIG)
+    try:
+        kinds = []
+        for _ in range(5):
+            env._reset(np.arange(4))
+            poses, _ = object_state(env)
+            for i, pose in enumerate(poses):
+                initial = env.slot[i].initial.T_world_obj.copy()
+                initial[:, 2, 3] *= env.physics[i].scale
+                cached = np.abs(initial - pose).max(axis=(1, 2)).min() < 1e-6
+                near = np.linalg.norm(pose[:2, 3] - env.field.refs[i, :, :2, 3].numpy(), axis=1).min() <= 0.081
+                assert cached or near
+                kinds.append(cached)
+        assert 0 < sum(kinds) < len(kinds)
+    finally:
+        env.close()

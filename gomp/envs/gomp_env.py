@@ -51,6 +51,8 @@ EPISODES_KEPT = 10_000
 FAR, FAST = 5.0, 20.0
 """An object more than 5 m from the origin or faster than 20 m/s has blown up without MuJoCo
 noticing (its check is at 1e10): the step counts as unstable."""
+STARTS = ("non-graspable", "perturbed", "mixed")
+"""`EnvConfig.starts`'s choices."""
 HOME = np.array([0.5, 0.0, 0.4])
 """The gripper home (DESIGN.md): the hand's base frame there, approaching straight down."""
 HOME_ROTATION = Rotation.from_euler("x", np.pi)
@@ -81,9 +83,11 @@ class EnvConfig:
     """w_r and w_m (the paper's 0.2 and 1.0); a diagnostic run may weigh one term alone."""
     starts: str = "non-graspable"
     """Where episodes start: "non-graspable", the task (cached resting poses where no top-down
-    grasp works); or "perturbed", a pushing task for checking that a policy learns at all: a
+    grasp works); "perturbed", a pushing task for checking that a policy learns at all: a
     reference shifted up to 8 cm on the table and turned up to 90° about the vertical
-    (`gomp.field.states.perturbed_references`), outside the success tolerances."""
+    (`gomp.field.states.perturbed_references`), outside the success tolerances; or "mixed",
+    each episode either, with even odds: the task, with the near starts where the shaping and
+    the success bonus are found early (a start curriculum)."""
     end_at_success: bool = True
     """End an episode when the object reaches a reference at rest (training, the teacher's
     evaluation). The closed loop turns it off: there the student's own stopping rule ends it."""
@@ -104,8 +108,8 @@ class GompEnv(VecEnv):
     def __init__(self, graspsets, num_envs: int, objects: list[str] | None = None, seed: int = 0,
                  device: str = "cpu", **config) -> None:
         self.cfg = EnvConfig(**config)
-        if self.cfg.starts not in ("non-graspable", "perturbed"):
-            raise ValueError(f"starts={self.cfg.starts!r}: choose non-graspable or perturbed")
+        if self.cfg.starts not in STARTS:
+            raise ValueError(f"starts={self.cfg.starts!r}: choose one of {', '.join(STARTS)}")
         self.num_envs, self.num_actions, self.device = num_envs, 6, torch.device(device)
         self.max_episode_length = self.cfg.episode_steps
         sets = graspsets if isinstance(graspsets, shards.GraspSets) else shards.open(str(graspsets))
@@ -279,7 +283,7 @@ class GompEnv(VecEnv):
 
     def _start(self, obj: "_Object") -> np.ndarray:
         """An episode's initial object pose at the object's own scale (`EnvConfig.starts`)."""
-        if self.cfg.starts == "non-graspable":
+        if self.cfg.starts == "non-graspable" or (self.cfg.starts == "mixed" and self.rng.random() < 0.5):
             return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy()
         candidates = torch.from_numpy(perturbed_references(obj.refs, 16, self.rng))
         refs = torch.from_numpy(obj.refs)[None].expand(len(candidates), -1, -1, -1)

@@ -50,6 +50,8 @@ class PointCloudModel(MLPModel):
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, obs_normalization, network_cfg,
                          distribution_cfg)
         self.encoders = nn.ModuleDict({group: PointNet(tuple(point_widths)) for group in self.cloud_groups})
+        if self.distribution is not None:
+            start_still(self.mlp.output_layer, output_dim)
 
     def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state=None) -> torch.Tensor:
         clouds = [self.encoders[group](obs[group][:, :self.points]) for group in self.cloud_groups]
@@ -67,6 +69,18 @@ class PointCloudModel(MLPModel):
 
     def as_onnx(self) -> nn.Module:
         raise NotImplementedError("the point encoder has no ONNX export; load the checkpoint with torch.load")
+
+
+def start_still(layer: nn.Linear, outputs: int) -> None:
+    """The first `outputs` outputs of a fresh network's last layer (the action mean) set near zero.
+    PyTorch's default initialisation left the teacher's mean action at a fixed offset of about
+    0.1 in x and y, the same in every state (it varied by 0.01 across states): 6 mm a step, which
+    carried the hand a metre from the object in an episode and took PPO some 200 iterations to
+    undo (BENCHMARKS.md, issue 18). Scaled small rather than zeroed, so that the gradient still
+    reaches the layers below."""
+    with torch.no_grad():
+        layer.weight[:outputs] *= 0.01
+        layer.bias[:outputs] = 0.0
 
 
 def split_groups(obs: TensorDict, groups: list[str], obs_set: str) -> tuple[list[str], list[str]]:

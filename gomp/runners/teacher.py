@@ -52,6 +52,13 @@ class TeacherConfig:
     """PPO's entropy bonus; the paper's is 0. With none, a run's policy std fell from 1.0 to 0.10
     in 1,355 iterations while no episode had succeeded (BENCHMARKS.md, issue 18): exploration
     stopped before the success bonus was ever seen. 0.01 is rsl_rl's own default."""
+    init_std: float = 0.5
+    """The policy's initial action std (in units of the action scale). At 1.0 the noise alone
+    moved the hand as far as a full command, and a reach-only check still averaged 0.33 m from
+    the object after 150 iterations; at 0.5, 0.17 m (BENCHMARKS.md, issue 18)."""
+    schedule: str = "adaptive"
+    """rsl_rl's learning-rate schedule: "adaptive" keeps the policy's KL per update near 0.01,
+    starting from the paper's 3e-4; "fixed" is the paper's."""
     save_interval: int = 50
     mini_batches: int = 4
     seed: int = 0
@@ -68,7 +75,8 @@ def stage(iteration: int, config: TeacherConfig) -> tuple[tuple[float, float], t
 
 def runner_config(config: TeacherConfig) -> dict:
     """rsl_rl's runner configuration: the paper's PPO (lr 3e-4, γ 0.99, λ 0.95, clip 0.3, value
-    coefficient 4, 8 epochs, 10-step rollouts), with an entropy bonus (`entropy_coef`). The actor reads the point
+    coefficient 4, 8 epochs, 10-step rollouts), with an entropy bonus (`entropy_coef`), an
+    adaptive learning rate (`schedule`) and a smaller initial std (`init_std`). The actor reads the point
     cloud; the critic reads the state and the privileged field (d̃, the nearest reference), which
     hold what the value needs, so it skips the cloud: half the update's cost on 2 cores."""
     mlp = {"hidden_dims": [256, 256, 128], "activation": "elu", "obs_normalization": True}
@@ -77,10 +85,11 @@ def runner_config(config: TeacherConfig) -> dict:
         "obs_groups": {"actor": ["policy", "cloud"], "critic": ["policy", "privileged"]},
         "algorithm": {"class_name": "PPO", "learning_rate": 3e-4, "gamma": 0.99, "lam": 0.95, "clip_param": 0.3,
                       "value_loss_coef": 4.0, "entropy_coef": config.entropy_coef, "num_learning_epochs": 8,
-                      "num_mini_batches": config.mini_batches, "schedule": "fixed", "max_grad_norm": 1.0},
+                      "num_mini_batches": config.mini_batches, "schedule": config.schedule, "desired_kl": 0.01,
+                      "max_grad_norm": 1.0},
         "actor": mlp | {"class_name": "gomp.modules.point_model:PointCloudModel", "points": POINTS,
                         "point_widths": list(POINT_WIDTHS),
-                        "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0}},
+                        "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": config.init_std}},
         "critic": mlp | {"class_name": "MLPModel"},
     }
 
