@@ -244,6 +244,7 @@ def test_mixed_starts_draw_both_kinds(build, monkeypatch, tmp_path):
                 cached = np.abs(initial - pose).max(axis=(1, 2)).min() < 1e-6
                 near = np.linalg.norm(pose[:2, 3] - env.field.refs[i, :, :2, 3].numpy(), axis=1).min() <= 0.081
                 assert cached or near
+                assert env.start_kind[i] == ("non-graspable" if cached else "perturbed")
                 kinds.append(cached)
         assert 0 < sum(kinds) < len(kinds)
     finally:

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from gomp.runners.teacher import ACTION_SCALES, REST_SPEEDS, TeacherConfig, latest_checkpoint, stage, train
+from gomp.runners.teacher import (ACTION_SCALES, REST_SPEEDS, TeacherConfig, episode_statistics, latest_checkpoint, stage,
+                                  train)
 from gomp.envs.initial import InitialParams
 from gomp_data import shards
 
@@ -42,6 +43,20 @@ def trained(sets, tmp_path_factory):
     out = tmp_path_factory.mktemp("teacher") / "run"
     curve = train(sets, out, TeacherConfig(envs=4, iterations=2, save_interval=1, mini_batches=2), **ENV)
     return out, curve
+
+
+def test_episode_statistics_tell_the_tasks_success_from_all():
+    def episode(start, success, turned):
+        return {"start": start, "success": success, "return": 1.0 if success else -0.5, "off_table": False,
+                "turned_deg": turned, "final_reach_m": 0.1}
+
+    stats = episode_statistics([episode("perturbed", True, 10.0), episode("perturbed", True, 50.0),
+                                episode("non-graspable", False, 90.0), episode("non-graspable", True, 44.0)])
+    assert stats["success_rate"] == 0.75 and stats["task_success_rate"] == 0.5 and stats["task_episodes"] == 2
+    assert stats["tipped"] == 0.5 and stats["mean_return"] == 0.625
+    only_perturbed = episode_statistics([episode("perturbed", False, 0.0)])
+    assert only_perturbed["task_success_rate"] is None and only_perturbed["success_rate"] == 0.0
+    assert episode_statistics([])["success_rate"] is None
 
 
 def test_a_short_run_checkpoints_and_resumes(sets, trained):

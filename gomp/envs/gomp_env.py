@@ -147,11 +147,13 @@ class GompEnv(VecEnv):
         self.returns = torch.zeros(num_envs, dtype=torch.float64)
         self.episodes: deque[dict] = deque(maxlen=EPISODES_KEPT)
         """Finished episodes since the caller last emptied it (the newest EPISODES_KEPT):
-        environment, object, success, off the table, unstable, return, steps, final d̄, how far
+        environment, object, kind of start, success, off the table, unstable, return, steps, final d̄, how far
         the object moved and turned from its start, the hand's final distance to it, and the
         final object and TCP poses."""
         self.start = np.tile(np.eye(4), (num_envs, 1, 1))
         """Each episode's initial object pose."""
+        self.start_kind = ["non-graspable"] * num_envs
+        """Each episode's kind of start: "non-graspable" (the task) or "perturbed"."""
         self.previous_action = np.zeros((num_envs, 6))
         self.reach = torch.zeros(num_envs, dtype=torch.float64)
         self._reset(np.arange(num_envs))
@@ -214,7 +216,8 @@ class GompEnv(VecEnv):
         extras = {"time_outs": ((timeout | unstable | off) & ~success).to(self.device), "log": log}
         self.returns += reward
         for i in np.flatnonzero(done.numpy()):
-            self.episodes.append({"env": int(i), "object_id": self.slot[i].object_id, "success": bool(success[i]),
+            self.episodes.append({"env": int(i), "object_id": self.slot[i].object_id, "start": self.start_kind[i],
+                                  "success": bool(success[i]),
                                   "off_table": bool(off[i]), "unstable": bool(unstable[i]), "return": float(self.returns[i]),
                                   "steps": int(self.episode_length_buf[i]), "final_dbar": float(manip.normalized[i]),
                                   "moved_m": float(np.linalg.norm(state["T_obj"][i, :3, 3] - self.start[i, :3, 3])),
@@ -256,7 +259,7 @@ class GompEnv(VecEnv):
                               self.rng.uniform(*self.cfg.density), float(self.rng.choice(self.cfg.scales)))
             self.physics[i] = physics
             self.models[i] = obj.scene.model(physics)
-            pose = self._start(obj)
+            pose, self.start_kind[i] = self._start(obj)
             pose[2, 3] *= physics.scale  # resting height scales with the object about its centre of mass
             obj.scene.place(self.models[i], self.data[i], pose, self.home_q)
             self.ik.reset(self.data[i], i)
@@ -281,15 +284,15 @@ class GompEnv(VecEnv):
             self.start[ids] = state["T_obj"][ids]
             self.reach[index] = torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))[index]
 
-    def _start(self, obj: "_Object") -> np.ndarray:
-        """An episode's initial object pose at the object's own scale (`EnvConfig.starts`)."""
+    def _start(self, obj: "_Object") -> tuple[np.ndarray, str]:
+        """An episode's initial object pose at the object's own scale, and its kind (`EnvConfig.starts`)."""
         if self.cfg.starts == "non-graspable" or (self.cfg.starts == "mixed" and self.rng.random() < 0.5):
-            return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy()
+            return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy(), "non-graspable"
         candidates = torch.from_numpy(perturbed_references(obj.refs, 16, self.rng))
         refs = torch.from_numpy(obj.refs)[None].expand(len(candidates), -1, -1, -1)
         at_rest = torch.zeros(len(candidates))
         near = is_success(candidates, refs, at_rest, at_rest)  # already within the tolerances of a reference
-        return candidates[int(torch.argmin(near.int()))].numpy().copy()
+        return candidates[int(torch.argmin(near.int()))].numpy().copy(), "perturbed"
 
     def state(self) -> dict[str, np.ndarray]:
         """The arm's and the object's state in every environment, world frame, float64: what the

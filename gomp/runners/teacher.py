@@ -183,12 +183,15 @@ TURNED = 45.0
 
 def episode_statistics(episodes: list[dict]) -> dict:
     """What the episodes that ended in an iteration show of the learning and its exploration:
-    success, return, the shares that left the workspace and that tipped the object, the final
-    distance of the hand to the object (None without episodes)."""
+    success (of all, and of those that started where the task does, non-graspable), return,
+    the shares that left the workspace and that tipped the object, the final distance of the
+    hand to the object (None without episodes)."""
     def mean(values) -> float | None:
-        return float(np.mean(values)) if episodes else None
+        return float(np.mean(values)) if len(values) else None
 
-    return {"success_rate": mean([e["success"] for e in episodes]), "mean_return": mean([e["return"] for e in episodes]),
+    task = [e["success"] for e in episodes if e["start"] == "non-graspable"]
+    return {"success_rate": mean([e["success"] for e in episodes]), "task_success_rate": mean(task),
+            "task_episodes": len(task), "mean_return": mean([e["return"] for e in episodes]),
             "off_table": mean([e["off_table"] for e in episodes]),
             "tipped": mean([e["turned_deg"] >= TURNED for e in episodes]),
             "final_reach_m": mean([e["final_reach_m"] for e in episodes])}
@@ -234,6 +237,10 @@ def write_curve(curve: list[dict], out: Path) -> None:
     iterations = [c["iteration"] for c in points]
     fig, (top, middle, bottom) = plt.subplots(3, 1, figsize=(6, 7), dpi=90, sharex=True)
     top.plot(iterations, _smoothed([c["success_rate"] for c in points]), label="success")
+    task = [c for c in points if c.get("task_success_rate") is not None]
+    if any(c["task_episodes"] < c["episodes"] for c in task):  # mixed starts: the task's own success beside all
+        top.plot([c["iteration"] for c in task], _smoothed([c["task_success_rate"] for c in task]),
+                 label="success from non-graspable starts")
     for key, label in (("tipped", f"turned ≥ {TURNED:.0f}°"), ("off_table", "off the workspace")):
         if all(key in c for c in points):  # curves from before these were recorded lack them
             top.plot(iterations, _smoothed([c[key] for c in points]), label=label)
