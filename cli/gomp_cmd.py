@@ -206,7 +206,7 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
         task_id = bar.add_task("closed-loop episodes (drawing initial states first)", total=len(objects) * episodes)
         try:
             report = evaluate(student, sets, objects, LoopConfig(episodes=episodes, seed=seed),
-                              progress=lambda k: bar.update(task_id, advance=k))
+                              progress=lambda done, total: bar.update(task_id, completed=done, total=total))
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     json_path.parent.mkdir(parents=True, exist_ok=True)
@@ -247,7 +247,7 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
     with progress() as bar:
         task_id = bar.add_task("episodes (drawing initial states first)", total=len(objects) * episodes)
         try:
-            report, rows = evaluate(policy, sets, objects, config, progress=lambda e: bar.update(task_id, advance=1), **robot)
+            report, rows = evaluate(policy, sets, objects, config, progress=lambda done, total: bar.update(task_id, completed=done, total=total), **robot)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -62,7 +62,8 @@ def build_student(student: dict, obs) -> torch.nn.Module:
 
 
 def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopConfig = LoopConfig(), progress=None) -> dict:
-    """The report: overall, seen, unseen, per object, every episode, with ε and K."""
+    """The report: overall, seen, unseen, per object, every episode, with ε and K;
+    `progress(done, total)` as episodes end, the total without the objects left out."""
     env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed, partial_cloud=True,
                   end_at_success=False, scales=(1.0,), **student.get("env", {}))
     try:
@@ -126,7 +127,7 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
             rule.reset(torch.from_numpy(np.flatnonzero(finished)))
             started |= finished
             if progress:
-                progress(int(finished.sum()))
+                progress(int(np.minimum(count, quota).sum()), int(quota.sum()))
     return [e for e in kept if not e.get("unstable")]
 
 

@@ -46,7 +46,8 @@ def build_actor(policy: dict, obs: TensorDict) -> torch.nn.Module:
 def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConfig = EvalConfig(),
              progress=None, **env_config) -> tuple[dict, list[tuple]]:
     """The report (overall, seen, unseen, per object, every episode) and the strip's rows, in
-    environments with the robot of the policy's training (`env_config` overriding)."""
+    environments with the robot of the policy's training (`env_config` overriding);
+    `progress(done, total)` after each episode, the total without the objects left out."""
     env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed,
                   **(policy.get("env", {}) | env_config))
     try:
@@ -106,7 +107,7 @@ def _run(env: GompEnv, actor, quota: np.ndarray, progress) -> tuple[list[dict], 
                 kept.append(episode)
                 count[i] += 1
                 if progress:
-                    progress(episode)
+                    progress(int(count.sum()), int(quota.sum()))
             if i in filming:
                 filming.discard(i)
                 outcome = ("unstable" if episode["unstable"] else "success" if episode["success"]
