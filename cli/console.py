@@ -11,6 +11,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 console = Console()
 err_console = Console(stderr=True)
 
+OBJECTS_HELP = "ycb, primitives, procedural:N[:SEED] (N seeded solids), or a folder of meshes."
+"""What `--objects` takes (`gomp_data.datasets.open_source`)."""
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 """0 done; 1 some objects failed, or `validate` found problems; 2 a usage or configuration error."""
 

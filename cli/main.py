@@ -14,7 +14,7 @@ from rich.progress import BarColumn, DownloadColumn, MofNCompleteColumn, Progres
 from rich.table import Table
 
 from gomp_data import __version__
-from gomp_data.cli.console import EXIT_FAILED, EXIT_OK, console, err_console, usage_error
+from gomp_data.cli.console import OBJECTS_HELP, EXIT_FAILED, EXIT_OK, console, err_console, usage_error
 from gomp_data.cli.inspection import inspect, validate
 from gomp_data.cli.sampler import sampler_app
 from gomp_data.errors import GompDataError
@@ -39,7 +39,7 @@ def version() -> None:
 
 @objects_app.command("list")
 def objects_list(
-    objects: str = typer.Option("ycb", "--objects", help="ycb, primitives, or a folder of meshes."),
+    objects: str = typer.Option("ycb", "--objects", help=OBJECTS_HELP),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
     """Print a source's catalogue, with the objects that cannot be fetched and why."""
@@ -62,7 +62,7 @@ def objects_list(
 
 @app.command()
 def build(
-    objects: str = typer.Option("primitives", "--objects", help="ycb, primitives, or a folder of meshes."),
+    objects: str = typer.Option("primitives", "--objects", help=OBJECTS_HELP),
     out: Path = typer.Option(..., "--out", help="Output folder (created; reused builds resume)."),
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated object ids."),
     stages: str = typer.Option("shards", "--stages", help="Comma-separated stages (their requirements run too); "

@@ -11,7 +11,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from gomp_data.cli.console import console, err_console, progress, usage_error
+from gomp_data.cli.console import OBJECTS_HELP, console, err_console, progress, usage_error
 
 sampler_app = typer.Typer(help="The SE(3)-diffusion grasp sampler.", no_args_is_help=True)
 
@@ -97,7 +97,7 @@ def sample(
 @sampler_app.command("eval")
 def evaluate(
     checkpoint: str = typer.Option("se3dif-compact", "--checkpoint", help="A file, or the shipped se3dif-compact."),
-    objects: str = typer.Option("ycb", "--objects", help="ycb, primitives, or a folder of meshes."),
+    objects: str = typer.Option("ycb", "--objects", help=OBJECTS_HELP),
     out: Path = typer.Option(..., "--out", help="Build folder for the objects' assets and annotator labels (reused when built)."),
     split: str = typer.Option("validation", "--split", help="validation or training (the objects the checkpoint held out "
                               "or trained on), or all."),

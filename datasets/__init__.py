@@ -1,4 +1,4 @@
-"""Object sources: the YCB catalogue, a folder of meshes, procedural primitives."""
+"""Object sources: the YCB catalogue, a folder of meshes, the household primitives, seeded procedural solids."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from gomp_data.files import default_cache_dir
 from .base import ObjectEntry, ObjectSource, ObjectSpec, Progress
 from .folder import FolderSource
 from .primitives import PrimitivesSource
+from .procedural import ProceduralSource, parse as parse_procedural
 from .ycb import YcbSource
 
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "ObjectSource",
     "ObjectSpec",
     "PrimitivesSource",
+    "ProceduralSource",
     "Progress",
     "YcbSource",
     "default_cache_dir",
@@ -33,14 +35,16 @@ def open_source(
     ycb_mirror: str | None = None,
     cache_dir: str | os.PathLike | None = None,
 ) -> ObjectSource:
-    """The source a user names: "ycb", "primitives", or a folder of meshes (write "./ycb" for a
-    folder called ycb). `ycb_mirror` only affects "ycb"; `cache_dir` defaults to
+    """The source a user names: "ycb", "primitives", "procedural:N[:SEED]" or a folder of meshes
+    (write "./ycb" for a folder called ycb). `ycb_mirror` only affects "ycb"; `cache_dir` defaults to
     `$GOMP_DATA_CACHE` or `~/.cache/gomp-data`."""
     root = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
     if spec == "ycb":
         return YcbSource(ycb_mirror, root)
     if spec == "primitives":
         return PrimitivesSource(root)
+    if spec.startswith("procedural:"):
+        return ProceduralSource(*parse_procedural(spec), root)
     if Path(spec).expanduser().is_dir():
         return FolderSource(spec)
-    raise ConfigError(f"object source {spec!r}: expected 'ycb', 'primitives' or an existing folder of meshes")
+    raise ConfigError(f"object source {spec!r}: expected 'ycb', 'primitives', 'procedural:N[:SEED]' or an existing folder of meshes")

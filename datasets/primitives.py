@@ -25,12 +25,12 @@ SEGMENTS = 64
 """Circular segments per full turn: a few hundred to a few thousand faces per round object."""
 
 
-def _box(x: float, y: float, z: float) -> Manifold:
+def box_solid(x: float, y: float, z: float) -> Manifold:
     """Axis-aligned box standing on z = 0, centred in x and y."""
     return Manifold.cube((x, y, z)).translate((-x / 2, -y / 2, 0.0))
 
 
-def _revolve(profile: list[tuple[float, float]]) -> Manifold:
+def revolved(profile: list[tuple[float, float]]) -> Manifold:
     """Solid of revolution about z from an (r, z) outline, counter-clockwise."""
     return CrossSection([profile]).revolve(circular_segments=SEGMENTS)
 
@@ -42,15 +42,15 @@ def _quarter_arc(r0: float, z0: float, r1: float, z1: float, n: int = 16) -> lis
 
 
 def cracker_box(x: float, y: float, z: float) -> Manifold:
-    return _box(x, y, z)
+    return box_solid(x, y, z)
 
 
 def book(x: float, y: float, z: float) -> Manifold:
-    return _box(x, y, z)
+    return box_solid(x, y, z)
 
 
 def small_cube(size: float) -> Manifold:
-    return _box(size, size, size)
+    return box_solid(size, size, size)
 
 
 def tissue_pack(x: float, y: float, z: float, corner: float) -> Manifold:
@@ -65,7 +65,7 @@ def tissue_pack(x: float, y: float, z: float, corner: float) -> Manifold:
 
 def soda_can(radius: float, height: float, top_radius: float, taper: float) -> Manifold:
     """Cylinder whose top narrows like a can's neck."""
-    return _revolve([(0.0, 0.0), (radius, 0.0), (radius, height - taper), (top_radius, height), (0.0, height)])
+    return revolved([(0.0, 0.0), (radius, 0.0), (radius, height - taper), (top_radius, height), (0.0, height)])
 
 
 def bottle(radius: float, body: float, shoulder: float, neck_radius: float, neck: float) -> Manifold:
@@ -73,36 +73,39 @@ def bottle(radius: float, body: float, shoulder: float, neck_radius: float, neck
     top = body + shoulder + neck
     shoulder_arc = [(radius - (radius - neck_radius) * (1 - math.cos(a)), body + shoulder * math.sin(a))
                     for a in np.linspace(0.0, math.pi / 2, 12)]
-    return _revolve([(0.0, 0.0), (radius, 0.0), *shoulder_arc, (neck_radius, top), (0.0, top)])
+    return revolved([(0.0, 0.0), (radius, 0.0), *shoulder_arc, (neck_radius, top), (0.0, top)])
 
 
 def bookend(width: float, depth: float, height: float, thickness: float) -> Manifold:
     """L shape: a base plate that goes under the books and an upright."""
-    base = _box(depth, width, thickness)
-    upright = _box(thickness, width, height).translate((-(depth - thickness) / 2, 0.0, 0.0))
+    base = box_solid(depth, width, thickness)
+    upright = box_solid(thickness, width, height).translate((-(depth - thickness) / 2, 0.0, 0.0))
     return base + upright
+
+
+def cup(radius: float, height: float, wall: float, bottom: float) -> Manifold:
+    """Open cylinder with a wall and a bottom."""
+    return revolved([(0.0, 0.0), (radius, 0.0), (radius, height), (radius - wall, height), (radius - wall, bottom), (0.0, bottom)])
 
 
 def mug(radius: float, height: float, wall: float, bottom: float, handle_radius: float, handle_thickness: float) -> Manifold:
     """Open cup with a bottom and a half-torus handle whose ends sit inside the wall."""
-    cup = _revolve([(0.0, 0.0), (radius, 0.0), (radius, height), (radius - wall, height),
-                    (radius - wall, bottom), (0.0, bottom)])
     ring = CrossSection.circle(handle_thickness / 2, SEGMENTS // 4).translate((handle_radius, 0.0))
     half_torus = Manifold.revolve(ring, SEGMENTS, 180.0)  # in the xy plane, y >= 0
     handle = half_torus.rotate((90.0, 0.0, 0.0)).rotate((0.0, 90.0, 0.0))  # bulging towards +x
-    return cup + handle.translate((radius - wall / 2, 0.0, height / 2))
+    return cup(radius, height, wall, bottom) + handle.translate((radius - wall / 2, 0.0, height / 2))
 
 
 def bowl(radius: float, height: float, wall: float, foot_radius: float) -> Manifold:
     """Revolved profile: flat foot, curved wall rising to a vertical rim."""
     outer = _quarter_arc(foot_radius, 0.0, radius, height)
     inner = _quarter_arc(foot_radius, wall, radius - wall, height)
-    return _revolve([(0.0, 0.0), *outer, *reversed(inner), (0.0, wall)])
+    return revolved([(0.0, 0.0), *outer, *reversed(inner), (0.0, wall)])
 
 
 def plate(radius: float, height: float, base: float, well_radius: float, rim: float) -> Manifold:
     """Flat disc whose edge rises to a rim."""
-    return _revolve([(0.0, 0.0), (well_radius, 0.0), (radius, height - base), (radius, height),
+    return revolved([(0.0, 0.0), (well_radius, 0.0), (radius, height - base), (radius, height),
                      (radius - rim, height), (well_radius - rim, base), (0.0, base)])
 
 
@@ -115,13 +118,13 @@ def wedge(length: float, width: float, height: float, tip: float) -> Manifold:
 
 def dust_bin(x: float, y: float, z: float, wall: float) -> Manifold:
     """Open-top box: the cavity leaves a floor and four walls of thickness `wall`."""
-    cavity = _box(x - 2 * wall, y - 2 * wall, z).translate((0.0, 0.0, wall))
-    return _box(x, y, z) - cavity
+    cavity = box_solid(x - 2 * wall, y - 2 * wall, z).translate((0.0, 0.0, wall))
+    return box_solid(x, y, z) - cavity
 
 
 def tube(radius: float, length: float, wall: float) -> Manifold:
     """A cardboard tube lying on its side along x."""
-    shell = _revolve([(radius - wall, 0.0), (radius, 0.0), (radius, length), (radius - wall, length)])
+    shell = revolved([(radius - wall, 0.0), (radius, 0.0), (radius, length), (radius - wall, length)])
     return shell.translate((0.0, 0.0, -length / 2)).rotate((0.0, 90.0, 0.0)).translate((0.0, 0.0, radius))
 
 

@@ -58,7 +58,7 @@ def _scalar(name: str, kind: pa.DataType, doc: str) -> pa.Field:
 
 FIELDS = [
     _scalar("object_id", pa.string(), "Object id, unique within the build."),
-    _scalar("source", pa.string(), "Object source: ycb, primitives, or folder."),
+    _scalar("source", pa.string(), "Object source: ycb, primitives, procedural, or folder."),
     _scalar("provenance", pa.string(), "JSON: where the mesh came from (URL, archive, member, licence)."),
     _scalar("source_mesh_sha256", pa.string(), "sha256 of the source mesh file."),
     _scalar("mesh_sha256", pa.string(), "sha256 of the repaired mesh.obj."),
