@@ -8,7 +8,8 @@ issue 4) and groups them by the YCB catalogue's families and by the side of the 
 `--seed` (`gomp_data.splits.draw_split`, the 88 objects with a scan). A held-out family's objects
 that the checkpoint trained on (it was split object by object) are counted apart: they are not
 unseen shapes for it. Prints JSON: per family and per side, the means over objects of success,
-coverage and the analytic annotator's collision-free success.
+coverage and the analytic annotator's collision-free success, and the validation and test
+families pooled.
 """
 
 from __future__ import annotations
@@ -58,6 +59,10 @@ def main() -> None:
         for name in sorted({family[i] for i in ids}):
             members = [evaluated[i] for i in ids if family[i] == name]
             report["families"][name] = {"side": side, "trained_on": sum(r["trained_on"] for r in members)} | means(members)
+    held_out = [evaluated[i] for side in ("validation", "test") for i in split.side(side) if i in evaluated]
+    report["held_out_families"] = {"all": means(held_out), "checkpoint_trained_on": means([r for r in held_out if r["trained_on"]]),
+                                   "checkpoint_held_out": means([r for r in held_out if not r["trained_on"]]),
+                                   "never_seen": sorted(r["object_id"] for r in held_out if not r["trained_on"])}
     print(json.dumps(report, indent=1))
 
 

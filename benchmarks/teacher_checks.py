@@ -4,8 +4,10 @@
 
 OVERRIDES is JSON: "cfg" (TeacherConfig fields), "env" (EnvConfig fields; reward_weights
 defaults to the reach term alone, [1, 0]), "alg"/"actor"/"critic"/"runner" (merged into rsl_rl's
-runner configuration; "actor": {"class_name": "MLPModel"} drops the point cloud) and "k2" (the
-manipulation potential's sharpness in place of the paper's 200). Each run trains in
+runner configuration; "actor": {"class_name": "MLPModel"} with "runner": {"obs_groups": {"actor":
+["policy"], "critic": ["policy", "privileged"]}} is a state-only actor, which has rsl_rl's own
+initialisation, not `start_still`) and "k2" (the manipulation potential's sharpness in place of
+the paper's 200). Each run trains in
 /tmp/teacher-checks/NAME and prints, by eighths of the run, the hand–object distance averaged over
 every step and, over the episodes that ended, the success, tipped and off-table shares.
 """

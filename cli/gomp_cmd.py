@@ -36,7 +36,7 @@ def train(
     envs: int = typer.Option(64, "--envs", min=1, help="teacher: parallel environments."),
     iterations: int = typer.Option(5500, "--iterations", min=1, help="teacher: PPO iterations in all (with --resume too)."),
     objects: str = typer.Option(None, "--objects", help="teacher: comma-separated object ids; default the training split."),
-    resume: bool = typer.Option(False, "--resume", help="teacher: continue from the newest checkpoint in --out."),
+    resume: bool = typer.Option(False, "--resume", help="teacher: continue from the newest checkpoint in --out, with the run's own settings (only --iterations changes)."),
     robot: Path = typer.Option(None, "--robot", exists=True, dir_okay=False,
                                help="teacher: a Panda MJCF in place of the project's arm (e.g. MuJoCo Menagerie's panda.xml)."),
     robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site, the gripper frame at the grasp centre."),

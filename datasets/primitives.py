@@ -30,7 +30,7 @@ def box_solid(x: float, y: float, z: float) -> Manifold:
     return Manifold.cube((x, y, z)).translate((-x / 2, -y / 2, 0.0))
 
 
-def revolved(profile: list[tuple[float, float]]) -> Manifold:
+def _revolve(profile: list[tuple[float, float]]) -> Manifold:
     """Solid of revolution about z from an (r, z) outline, counter-clockwise."""
     return CrossSection([profile]).revolve(circular_segments=SEGMENTS)
 
@@ -65,7 +65,7 @@ def tissue_pack(x: float, y: float, z: float, corner: float) -> Manifold:
 
 def soda_can(radius: float, height: float, top_radius: float, taper: float) -> Manifold:
     """Cylinder whose top narrows like a can's neck."""
-    return revolved([(0.0, 0.0), (radius, 0.0), (radius, height - taper), (top_radius, height), (0.0, height)])
+    return _revolve([(0.0, 0.0), (radius, 0.0), (radius, height - taper), (top_radius, height), (0.0, height)])
 
 
 def bottle(radius: float, body: float, shoulder: float, neck_radius: float, neck: float) -> Manifold:
@@ -73,7 +73,7 @@ def bottle(radius: float, body: float, shoulder: float, neck_radius: float, neck
     top = body + shoulder + neck
     shoulder_arc = [(radius - (radius - neck_radius) * (1 - math.cos(a)), body + shoulder * math.sin(a))
                     for a in np.linspace(0.0, math.pi / 2, 12)]
-    return revolved([(0.0, 0.0), (radius, 0.0), *shoulder_arc, (neck_radius, top), (0.0, top)])
+    return _revolve([(0.0, 0.0), (radius, 0.0), *shoulder_arc, (neck_radius, top), (0.0, top)])
 
 
 def bookend(width: float, depth: float, height: float, thickness: float) -> Manifold:
@@ -85,7 +85,7 @@ def bookend(width: float, depth: float, height: float, thickness: float) -> Mani
 
 def cup(radius: float, height: float, wall: float, bottom: float) -> Manifold:
     """Open cylinder with a wall and a bottom."""
-    return revolved([(0.0, 0.0), (radius, 0.0), (radius, height), (radius - wall, height), (radius - wall, bottom), (0.0, bottom)])
+    return _revolve([(0.0, 0.0), (radius, 0.0), (radius, height), (radius - wall, height), (radius - wall, bottom), (0.0, bottom)])
 
 
 def mug(radius: float, height: float, wall: float, bottom: float, handle_radius: float, handle_thickness: float) -> Manifold:
@@ -100,12 +100,12 @@ def bowl(radius: float, height: float, wall: float, foot_radius: float) -> Manif
     """Revolved profile: flat foot, curved wall rising to a vertical rim."""
     outer = _quarter_arc(foot_radius, 0.0, radius, height)
     inner = _quarter_arc(foot_radius, wall, radius - wall, height)
-    return revolved([(0.0, 0.0), *outer, *reversed(inner), (0.0, wall)])
+    return _revolve([(0.0, 0.0), *outer, *reversed(inner), (0.0, wall)])
 
 
 def plate(radius: float, height: float, base: float, well_radius: float, rim: float) -> Manifold:
     """Flat disc whose edge rises to a rim."""
-    return revolved([(0.0, 0.0), (well_radius, 0.0), (radius, height - base), (radius, height),
+    return _revolve([(0.0, 0.0), (well_radius, 0.0), (radius, height - base), (radius, height),
                      (radius - rim, height), (well_radius - rim, base), (0.0, base)])
 
 
@@ -124,7 +124,7 @@ def dust_bin(x: float, y: float, z: float, wall: float) -> Manifold:
 
 def tube(radius: float, length: float, wall: float) -> Manifold:
     """A cardboard tube lying on its side along x."""
-    shell = revolved([(radius - wall, 0.0), (radius, 0.0), (radius, length), (radius - wall, length)])
+    shell = _revolve([(radius - wall, 0.0), (radius, 0.0), (radius, length), (radius - wall, length)])
     return shell.translate((0.0, 0.0, -length / 2)).rotate((0.0, 90.0, 0.0)).translate((0.0, 0.0, radius))
 
 
@@ -154,11 +154,22 @@ def obj_bytes(solid: Manifold) -> bytes:
                                            include_texture=False, header=None).encode("utf-8")
 
 
+def valid(solid: Manifold) -> bool:
+    """A usable solid: no manifold3d error, not empty, positive volume."""
+    return solid.status() == Error.NoError and not solid.is_empty() and solid.volume() > 0
+
+
+def write_obj(path: Path, data: bytes) -> None:
+    """Write an object's OBJ bytes, leaving an identical file (and its mtime) alone."""
+    if not (path.is_file() and path.read_bytes() == data):
+        atomic_write_bytes(path, data)
+
+
 def build(object_id: str) -> Manifold:
     """The solid for one generator id, checked to be a valid, non-empty manifold."""
     generator, params = GENERATORS[object_id]
     solid = generator(**params)
-    if solid.status() != Error.NoError or solid.is_empty() or solid.volume() <= 0:
+    if not valid(solid):
         raise SourceError(f"{object_id}: generator produced an invalid solid ({solid.status().name})")
     return solid
 
@@ -179,7 +190,6 @@ class PrimitivesSource:
             raise SourceError(f"{object_id}: not a primitive (known: {', '.join(sorted(GENERATORS))})")
         data = obj_bytes(build(object_id))
         path = self.root / f"{object_id}.obj"
-        if not (path.is_file() and path.read_bytes() == data):  # leave an identical file (and its mtime) alone
-            atomic_write_bytes(path, data)
+        write_obj(path, data)
         provenance = {"source": "primitives", "generator": object_id, "params": dict(GENERATORS[object_id][1])}
         return ObjectSpec(object_id, path, None, provenance)

@@ -14,23 +14,32 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from manifold3d import CrossSection, Error, Manifold
+from manifold3d import CrossSection, Manifold
 
 from gomp_data.errors import ConfigError, SourceError
-from gomp_data.files import atomic_write_bytes, default_cache_dir
+from gomp_data.files import default_cache_dir
 
 from . import primitives as p
 from .base import ObjectEntry, ObjectSpec, Progress
 
-Draw = Callable[[np.random.Generator], tuple[Manifold, dict[str, float]]]
+Draw = Callable[[np.random.Generator], tuple[Manifold | None, dict[str, float | str]]]
+"""A kind's generator: its solid from the object's random generator, with the parameters that
+describe it; None for a draw that does not make the kind (it is drawn again)."""
+MAX_COUNT = 100_000
+"""Ids carry five digits, so that they sort in index order."""
 SMALL, LARGE = 0.015, 0.25
 """The range of a solid's main dimensions (m): from a marker's width to a shoebox's length."""
-TRIES = 8
-"""Draws of one object's parameters before its generator is given up as broken."""
+TRIES = 32
+"""Draws of one object's parameters before its generator is given up as broken (every one of
+the first 2,000 objects of seed 0 needs fewer, `tests/test_procedural.py`)."""
+UNION_GAIN, CUT_KEEP = 1.05, (0.2, 0.95)
+"""A union must add 5% to its first solid's volume, a cut keep 20–95% of it: otherwise the
+result is one of the parts, not the kind."""
 
 
 def _size(rng: np.random.Generator, low: float = SMALL, high: float = LARGE) -> float:
@@ -66,15 +75,16 @@ def capsule(rng):
 
 
 def cone(rng):
-    d = {"radius": _size(rng, SMALL, 0.1), "top": float(rng.uniform(0.0, 0.8)), "height": _size(rng, 0.03, LARGE)}
-    return Manifold.cylinder(d["height"], d["radius"], d["radius"] * d["top"], p.SEGMENTS), d
+    radius = _size(rng, SMALL, 0.1)
+    d = {"radius": radius, "top_radius": float(rng.uniform(0.0, 0.8) * radius), "height": _size(rng, 0.03, LARGE)}
+    return Manifold.cylinder(d["height"], d["radius"], d["top_radius"], p.SEGMENTS), d
 
 
 def torus(rng):
-    d = {"ring": _size(rng, 0.02, 0.1), "tube": float(rng.uniform(0.15, 0.6))}
-    r = d["ring"] * d["tube"]
-    ring = CrossSection.circle(r, p.SEGMENTS // 2).translate((d["ring"], 0.0))
-    return Manifold.revolve(ring, p.SEGMENTS), d
+    ring = _size(rng, 0.02, 0.1)
+    d = {"ring_radius": ring, "tube_radius": float(rng.uniform(0.15, 0.6) * ring)}
+    section = CrossSection.circle(d["tube_radius"], p.SEGMENTS // 2).translate((ring, 0.0))
+    return Manifold.revolve(section, p.SEGMENTS), d
 
 
 def cup(rng):
@@ -140,23 +150,32 @@ BASIC: dict[str, Draw] = {"box": box, "cylinder": cylinder, "capsule": capsule}
 """The solids the unions and cuts are made of."""
 
 
-def union(rng):
-    (a, da), (b, db) = (BASIC[k](rng) for k in rng.choice(sorted(BASIC), 2))
+def _two(rng, first: list[str]) -> tuple[Manifold, Manifold, dict, np.ndarray]:
+    """Two basic solids (the first of a kind in `first`), their parameters and a point of the
+    first one's bounding box to put the second at."""
+    kind_a, kind_b = str(rng.choice(first)), str(rng.choice(sorted(BASIC)))
+    (a, da), (b, db) = BASIC[kind_a](rng), BASIC[kind_b](rng)
     lo, hi = np.asarray(a.bounding_box()).reshape(2, 3)
-    offset = rng.uniform(lo, hi)  # b's origin inside a's box: the two overlap
+    offset = rng.uniform(lo, hi)
+    d = {"a_kind": kind_a, **{f"a_{k}": v for k, v in da.items()}, "b_kind": kind_b, **{f"b_{k}": v for k, v in db.items()},
+         **{f"offset_{c}": float(v) for c, v in zip("xyz", offset)}}
+    return a, b, d, offset
+
+
+def union(rng):
+    """Two basic solids joined, the second turned by quarter turns: T, L and cross shapes."""
+    a, b, d, offset = _two(rng, sorted(BASIC))
     turn = rng.choice([0.0, 90.0], 3)
-    d = {**{f"a_{k}": v for k, v in da.items()}, **{f"b_{k}": v for k, v in db.items()},
-         **{f"offset_{c}": float(v) for c, v in zip("xyz", offset)}, **{f"turn_{c}": float(v) for c, v in zip("xyz", turn)}}
-    return a + b.rotate(tuple(turn)).translate(tuple(offset)), d
+    d |= {f"turn_{c}": float(v) for c, v in zip("xyz", turn)}
+    solid = a + b.rotate(tuple(turn)).translate(tuple(offset))
+    return (solid if solid.volume() > UNION_GAIN * a.volume() else None), d
 
 
 def cut(rng):
-    (a, da), (b, db) = BASIC[rng.choice(["box", "cylinder"])](rng), BASIC[rng.choice(sorted(BASIC))](rng)
-    lo, hi = np.asarray(a.bounding_box()).reshape(2, 3)
-    offset = rng.uniform(lo, hi)
-    d = {**{f"a_{k}": v for k, v in da.items()}, **{f"b_{k}": v * 0.6 for k, v in db.items()},
-         **{f"offset_{c}": float(v) for c, v in zip("xyz", offset)}}
-    return a - b.scale((0.6, 0.6, 0.6)).translate(tuple(offset)), d
+    """A box or cylinder with a basic solid taken out of it: notches, holes, steps."""
+    a, b, d, offset = _two(rng, ["box", "cylinder"])
+    solid = a - b.translate(tuple(offset))
+    return (solid if CUT_KEEP[0] * a.volume() < solid.volume() < CUT_KEEP[1] * a.volume() else None), d
 
 
 KINDS: dict[str, Draw] = {"box": box, "cylinder": cylinder, "capsule": capsule, "cone": cone, "torus": torus, "cup": cup,
@@ -175,13 +194,13 @@ def kind_of(seed: int, index: int) -> str:
     return _generator(seed, index)[1]
 
 
-def make(seed: int, index: int) -> tuple[str, Manifold, dict[str, float]]:
+def make(seed: int, index: int) -> tuple[str, Manifold, dict[str, float | str]]:
     """Object `index` of `seed`: its kind, solid (standing, centred) and parameters. A draw whose
     solid is invalid, empty or in pieces is drawn again from the same generator."""
     rng, kind = _generator(seed, index)
     for _ in range(TRIES):
         solid, params = KINDS[kind](rng)
-        if solid.status() == Error.NoError and not solid.is_empty() and solid.volume() > 0 and len(solid.decompose()) == 1:
+        if solid is not None and p.valid(solid) and len(solid.decompose()) == 1:
             return kind, _stand(solid), params
     raise SourceError(f"{object_id(seed, index)}: {kind} gave no valid single solid in {TRIES} draws")
 
@@ -192,14 +211,10 @@ def object_id(seed: int, index: int) -> str:
 
 def parse(spec: str) -> tuple[int, int]:
     """"procedural:N[:SEED]" → (N, SEED); SEED defaults to 0."""
-    parts = spec.split(":")
-    try:
-        count, seed = int(parts[1]), int(parts[2]) if len(parts) == 3 else 0
-    except (IndexError, ValueError):
-        count, seed = -1, -1
-    if len(parts) > 3 or count < 1 or seed < 0:
-        raise ConfigError(f"object source {spec!r}: write procedural:N or procedural:N:SEED (N ≥ 1, SEED ≥ 0)")
-    return count, seed
+    match = re.fullmatch(r"procedural:([0-9]+)(?::([0-9]+))?", spec)
+    if not match or not 1 <= int(match[1]) <= MAX_COUNT:
+        raise ConfigError(f"object source {spec!r}: write procedural:N or procedural:N:SEED (1 ≤ N ≤ {MAX_COUNT:,}, SEED ≥ 0)")
+    return int(match[1]), int(match[2] or 0)
 
 
 class ProceduralSource:
@@ -220,15 +235,13 @@ class ProceduralSource:
         kind, solid, params = make(self.seed, index)
         data = p.obj_bytes(solid)
         path = self.root / f"{object_id_}.obj"
-        if not (path.is_file() and path.read_bytes() == data):
-            atomic_write_bytes(path, data)
+        p.write_obj(path, data)
         provenance = {"source": "procedural", "seed": self.seed, "index": index, "kind": kind, "params": params}
         return ObjectSpec(object_id_, path, None, provenance)
 
     def _index(self, object_id_: str) -> int:
-        prefix = f"proc{self.seed}-"
-        tail = object_id_[len(prefix):]
-        if not (object_id_.startswith(prefix) and tail.isdigit() and int(tail) < self.count):
+        match = re.fullmatch(rf"proc{self.seed}-([0-9]{{5}})", object_id_)
+        if not (match and int(match[1]) < self.count):
             raise SourceError(f"{object_id_}: not one of procedural:{self.count}:{self.seed} "
                               f"({object_id(self.seed, 0)} … {object_id(self.seed, self.count - 1)})")
-        return int(tail)
+        return int(match[1])

@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 import pytest
 import trimesh
 
 from gomp_data.datasets import open_source
-from gomp_data.datasets.procedural import KINDS, LARGE, kind_of, make
+from gomp_data.datasets.procedural import KINDS, LARGE, TRIES, kind_of, make
 from gomp_data.errors import ConfigError, SourceError
 from gomp_data.pipelines.executors import LocalExecutor
 from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
 from gomp_data.pipelines.stages import default_params
+
+
+PINNED = "e4ace48c551c4c5bd3b3e2adffd2011b9848b35417ba0bb2ebb3fd10a6456d19"
+"""sha256 of proc9-00000, a cup, at manifold3d 3.5.4 with 64 segments a turn."""
 
 
 def first_of_each_kind(seed: int) -> list[str]:
@@ -49,13 +55,32 @@ def test_every_kind_gives_one_watertight_solid_on_the_table_at_graspable_sizes()
     assert 0.2 < (sizes[:, 0] < 0.08).mean() < 1.0  # many a Panda's 8 cm fingers can span, not all
 
 
+def test_an_objects_bytes_are_pinned(tmp_path):
+    """A change of manifold3d, the segment count or a generator shows here, not as a silently
+    different dataset."""
+    spec = open_source("procedural:1:9", cache_dir=tmp_path).fetch("proc9-00000")
+    assert spec.provenance["kind"] == "cup"
+    assert hashlib.sha256(spec.mesh_path.read_bytes()).hexdigest() == PINNED
+
+
+def test_the_first_two_thousand_objects_build_and_unions_and_cuts_are_what_they_say():
+    for i in range(2000):
+        kind, solid, params = make(0, i)  # raises SourceError after TRIES failed draws
+        if kind in ("union", "cut"):
+            parts = {k: v for k, v in params.items() if k.startswith("a_") and k != "a_kind"}
+            assert params["a_kind"] in ("box", "cylinder", "capsule") and parts
+    assert TRIES >= 8
+
+
 def test_bad_specs_and_ids_are_named(tmp_path):
-    for spec in ("procedural:", "procedural:0", "procedural:x", "procedural:3:-1", "procedural:3:1:2"):
+    for spec in ("procedural:", "procedural:0", "procedural:x", "procedural:3:-1", "procedural:3:1:2", "procedural:1_000",
+                 "procedural: 3", "procedural:100001"):
         with pytest.raises(ConfigError, match="procedural:N"):
             open_source(spec, cache_dir=tmp_path)
     source = open_source("procedural:3", cache_dir=tmp_path)
-    with pytest.raises(SourceError, match="proc0-00003: not one of procedural:3:0"):
-        source.fetch("proc0-00003")
+    for wrong in ("proc0-00003", "proc0-2", "proc1-00000", "proc0-0000٣"):
+        with pytest.raises(SourceError, match="not one of procedural:3:0"):
+            source.fetch(wrong)
 
 
 def test_one_object_of_every_kind_passes_the_assets_stage(tmp_path):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import asdict
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +18,7 @@ from gomp.runners.teacher import (ACTION_SCALES, REST_SPEEDS, TeacherConfig, epi
                                   train)
 from gomp.envs.initial import InitialParams
 from gomp_data import shards
+from gomp_data.errors import ConfigError
 
 ENV = dict(episode_steps=12, initial=InitialParams(drops=32, grasps_tried=8))
 GOMP = str(Path(sys.executable).with_name("gomp"))
@@ -36,6 +38,8 @@ def test_the_curricula_ramp_from_the_papers_start_to_its_end():
     assert speeds == pytest.approx(tuple((a + b) / 2 for a, b in zip(*REST_SPEEDS))) and scale == ACTION_SCALES[0]
     speeds, scale = stage(40, config)
     assert speeds == pytest.approx(REST_SPEEDS[1]) and scale == pytest.approx(ACTION_SCALES[1])
+    with pytest.raises(ConfigError, match="schedule"):
+        TeacherConfig(schedule="cosine")
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +69,12 @@ def test_a_short_run_checkpoints_and_resumes(sets, trained):
     assert json.loads((out / "teacher.json").read_text())["training_objects"] == ["cracker_box"]
     assert (out / "curve.png").stat().st_size > 0 and list(out.glob("events.out.tfevents.*"))
     saved = torch.load(out / "model_1.pt", weights_only=False)
-    resumed = train(sets, out, TeacherConfig(envs=4, iterations=3, save_interval=1, mini_batches=2), resume=True, **ENV)
+    resumed = train(sets, out, TeacherConfig(envs=2, iterations=3, save_interval=1, mini_batches=1, schedule="fixed"),
+                    resume=True, starts="perturbed", **ENV)  # a resume continues the run's own settings
     assert [c["iteration"] for c in resumed] == [0, 1, 2] and latest_checkpoint(out).name == "model_2.pt"
+    meta = json.loads((out / "teacher.json").read_text())
+    assert meta["config"] | {"iterations": 2} == asdict(TeacherConfig(envs=4, iterations=2, save_interval=1, mini_batches=2))
+    assert meta["starts"] == "non-graspable" and meta["config"]["iterations"] == 3
     after = torch.load(out / "model_2.pt", weights_only=False)
     assert saved["iter"] == 1 and after["iter"] == 2
     moved = [not torch.equal(saved["actor_state_dict"][k], after["actor_state_dict"][k]) for k in saved["actor_state_dict"]]

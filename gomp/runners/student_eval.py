@@ -127,7 +127,7 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
             rule.reset(torch.from_numpy(np.flatnonzero(finished)))
             started |= finished
             if progress:
-                progress(int(np.minimum(count, quota).sum()), int(quota.sum()))
+                progress(int(count.sum()), int(quota.sum()))
     return [e for e in kept if not e.get("unstable")]
 
 

@@ -15,7 +15,7 @@ import contextlib
 import json
 import pickle
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Callable
 
@@ -54,14 +54,19 @@ class TeacherConfig:
     stopped before the success bonus was ever seen. 0.01 is rsl_rl's own default."""
     init_std: float = 0.5
     """The policy's initial action std (in units of the action scale). At 1.0 the noise alone
-    moved the hand as far as a full command, and a reach-only check still averaged 0.33 m from
-    the object after 150 iterations; at 0.5, 0.17 m (BENCHMARKS.md, issue 18)."""
+    moves the hand as far as a full command: a reach-only check (state-only actor) ended its 150
+    iterations 0.24 m from the object; at 0.5 with the adaptive schedule, 0.17 m (BENCHMARKS.md,
+    issue 18, learning checks)."""
     schedule: str = "adaptive"
     """rsl_rl's learning-rate schedule: "adaptive" keeps the policy's KL per update near 0.01,
     starting from the paper's 3e-4; "fixed" is the paper's."""
     save_interval: int = 50
     mini_batches: int = 4
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.schedule not in ("fixed", "adaptive"):
+            raise ConfigError(f"schedule={self.schedule!r}: choose fixed or adaptive")
 
 
 def stage(iteration: int, config: TeacherConfig) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -94,6 +99,21 @@ def runner_config(config: TeacherConfig) -> dict:
     }
 
 
+def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, env_config: dict,
+                 resume: bool) -> tuple[TeacherConfig, list[str] | None, dict]:
+    """The configuration, objects and environment settings to train with: the caller's, or with
+    `resume` and a `teacher.json` in `out`, the run's own (its PPO settings, objects, kind of
+    start and robot) with only the iteration count from the caller, since a continued run must
+    be the same run. Settings an older `teacher.json` lacks take today's defaults."""
+    path = out / "teacher.json"
+    if not (resume and path.exists()):
+        return config, objects, env_config
+    meta = json.loads(path.read_text())
+    known = {f.name for f in fields(TeacherConfig)}
+    saved = TeacherConfig(**({k: v for k, v in meta["config"].items() if k in known} | {"iterations": config.iterations}))
+    return saved, meta["training_objects"], env_config | meta.get("env", {}) | {"starts": meta.get("starts", "non-graspable")}
+
+
 def latest_checkpoint(folder: Path) -> Path | None:
     found = [(int(m.group(1)), p) for p in folder.glob("model_*.pt") if (m := re.fullmatch(r"model_(\d+)\.pt", p.name))]
     return max(found)[1] if found else None
@@ -102,6 +122,7 @@ def latest_checkpoint(folder: Path) -> Path | None:
 def train(sets: GraspSets, out: Path, config: TeacherConfig = TeacherConfig(), resume: bool = False,
           objects: list[str] | None = None, progress: Callable[[int, dict], None] | None = None, **env_config) -> list[dict]:
     """Train (or, with `resume`, continue) the teacher into folder `out`; returns the curve."""
+    config, objects, env_config = run_settings(out, config, objects, env_config, resume)
     objects = objects or [i for i in sets.split().side("training") if i in sets.object_ids]
     if not objects:
         raise ConfigError(f"{sets.url}: no training object with references in its split")
