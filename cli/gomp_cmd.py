@@ -42,6 +42,8 @@ def train(
     robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site, the gripper frame at the grasp centre."),
     starts: str = typer.Option("non-graspable", "--starts",
                                help="teacher: non-graspable (the task), perturbed (references pushed aside: a check that it learns) or mixed (either, even odds)."),
+    perturbation: float = typer.Option(1.0, "--perturbation", min=0.0, max=1.0,
+                                       help="teacher: how far perturbed starts go, a share of 8 cm and 90° (above 1/6)."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
     seed: int = typer.Option(0, "--seed"),
@@ -51,7 +53,7 @@ def train(
     sets = open_sets(graspsets)
     if task == "teacher":
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
-                       _robot(robot, robot_site) | {"starts": starts})
+                       _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation})
     elif task == "student":
         _train_student(sets, out, teacher, envs, iterations, resume, seed)
     else:

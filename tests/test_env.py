@@ -228,6 +228,25 @@ def test_perturbed_starts_are_references_pushed_out_of_the_tolerances(build, mon
         env.close()
     with pytest.raises(ValueError, match="starts="):
         GompEnv(build, 1, starts="anywhere", **CONFIG)
+    with pytest.raises(ValueError, match="perturbation="):
+        GompEnv(build, 1, starts="perturbed", perturbation=0.1, **CONFIG)
+
+
+def test_a_smaller_perturbation_starts_nearer(build, monkeypatch, tmp_path):
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    env = GompEnv(build, 4, seed=2, starts="perturbed", perturbation=0.3, **CONFIG)
+    try:
+        for _ in range(5):
+            env._reset(np.arange(4))
+            poses, _ = object_state(env)
+            for i, pose in enumerate(poses):
+                refs = env.field.refs[i].numpy()
+                shift = np.linalg.norm(pose[:2, 3] - refs[:, :2, 3], axis=1)
+                angle = np.degrees(np.arccos(np.clip((np.trace(refs[:, :3, :3].transpose(0, 2, 1) @ pose[:3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1)))
+                assert ((shift >= 0.05) | (angle >= 15.0)).all()  # outside every reference's tolerances
+                assert ((shift <= 0.3 * 0.08 + 1e-3) & (angle <= 0.3 * 90 + 0.5)).any()  # near one of them
+    finally:
+        env.close()
 
 
 def test_mixed_starts_draw_both_kinds(build, monkeypatch, tmp_path):

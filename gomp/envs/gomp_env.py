@@ -39,7 +39,7 @@ from gomp.envs.scene import ArmScene, Physics
 from gomp.field import SUCCESS_BONUS, W_MANIP, W_REACH, GraspabilityField, is_success, reaching_reward, total_reward
 from gomp.envs.observations import WORKSPACE
 from gomp.envs.observer import PartialClouds, surface_sample
-from gomp.field.states import perturbed_references
+from gomp.field.states import TURN, perturbed_references
 from gomp_data import shards
 from gomp_data.files import default_cache_dir
 from gomp_data.gripper import TCP_Z
@@ -51,6 +51,9 @@ EPISODES_KEPT = 10_000
 FAR, FAST = 5.0, 20.0
 """An object more than 5 m from the origin or faster than 20 m/s has blown up without MuJoCo
 noticing (its check is at 1e10): the step counts as unstable."""
+PERTURBED_DRAWS = 64
+"""Perturbed references drawn for a start, the first outside the success tolerances kept (at
+`perturbation` 0.2, about 1 draw in 11 is: turned more than 15°)."""
 STARTS = ("non-graspable", "perturbed", "mixed")
 """`EnvConfig.starts`'s choices."""
 HOME = np.array([0.5, 0.0, 0.4])
@@ -88,6 +91,10 @@ class EnvConfig:
     (`gomp.field.states.perturbed_references`), outside the success tolerances; or "mixed",
     each episode either, with even odds: the task, with the near starts where the shaping and
     the success bonus are found early (a start curriculum)."""
+    perturbation: float = 1.0
+    """How far a perturbed start may be from its reference, as a share of the largest shift
+    (8 cm) and turn (90°): below 1, a start curriculum of nearer pushes; above the success
+    tolerance's share of the turn (15° of 90°), or no start would be outside it."""
     end_at_success: bool = True
     """End an episode when the object reaches a reference at rest (training, the teacher's
     evaluation). The closed loop turns it off: there the student's own stopping rule ends it."""
@@ -110,6 +117,8 @@ class GompEnv(VecEnv):
         self.cfg = EnvConfig(**config)
         if self.cfg.starts not in STARTS:
             raise ValueError(f"starts={self.cfg.starts!r}: choose one of {', '.join(STARTS)}")
+        if not SUCCESS.angle / TURN < self.cfg.perturbation <= 1.0:
+            raise ValueError(f"perturbation={self.cfg.perturbation}: choose one in ({SUCCESS.angle / TURN:.3f}, 1]")
         self.num_envs, self.num_actions, self.device = num_envs, 6, torch.device(device)
         self.max_episode_length = self.cfg.episode_steps
         sets = graspsets if isinstance(graspsets, shards.GraspSets) else shards.open(str(graspsets))
@@ -288,7 +297,7 @@ class GompEnv(VecEnv):
         """An episode's initial object pose at the object's own scale, and its kind (`EnvConfig.starts`)."""
         if self.cfg.starts == "non-graspable" or (self.cfg.starts == "mixed" and self.rng.random() < 0.5):
             return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy(), "non-graspable"
-        candidates = torch.from_numpy(perturbed_references(obj.refs, 16, self.rng))
+        candidates = torch.from_numpy(perturbed_references(obj.refs, PERTURBED_DRAWS, self.rng, self.cfg.perturbation))
         refs = torch.from_numpy(obj.refs)[None].expand(len(candidates), -1, -1, -1)
         at_rest = torch.zeros(len(candidates))
         near = is_success(candidates, refs, at_rest, at_rest)  # already within the tolerances of a reference

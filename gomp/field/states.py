@@ -41,11 +41,12 @@ class States:
     """(N,) 0 random resting pose, 1 perturbed reference."""
 
 
-def perturbed_references(refs: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    """References (G, 4, 4) shifted on the table by up to SHIFT and turned about z by up to TURN,
-    both scaled by one u² (u uniform) per state, so that small perturbations are common."""
+def perturbed_references(refs: np.ndarray, count: int, rng: np.random.Generator, reach: float = 1.0) -> np.ndarray:
+    """References (G, 4, 4) shifted on the table by up to `reach`·SHIFT and turned about z by up
+    to `reach`·TURN, both scaled by one u² (u uniform) per state, so that small perturbations
+    are common."""
     chosen = refs[rng.integers(len(refs), size=count)]
-    scale = rng.uniform(0, 1, count) ** 2
+    scale = reach * rng.uniform(0, 1, count) ** 2
     turn = np.tile(np.eye(4), (count, 1, 1))
     turn[:, :3, :3] = Rotation.from_euler("z", (scale * rng.choice([-TURN, TURN], count))[:, None]).as_matrix()
     centre = chosen[:, :3, 3].copy()
