@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from gomp_data.datasets import open_source
-from gomp_data.datasets.procedural import KINDS, LARGE, TRIES, kind_of, make
+from gomp_data.datasets.procedural import CUT_KEEP, KINDS, LARGE, UNION_GAIN, kind_of, make
 from gomp_data.errors import ConfigError, SourceError
 from gomp_data.pipelines.executors import LocalExecutor
 from gomp_data.pipelines.runner import BuildConfig, build, resolve_stages
@@ -64,12 +64,15 @@ def test_an_objects_bytes_are_pinned(tmp_path):
 
 
 def test_the_first_two_thousand_objects_build_and_unions_and_cuts_are_what_they_say():
+    checked = 0
     for i in range(2000):
         kind, solid, params = make(0, i)  # raises SourceError after TRIES failed draws
-        if kind in ("union", "cut"):
-            parts = {k: v for k, v in params.items() if k.startswith("a_") and k != "a_kind"}
-            assert params["a_kind"] in ("box", "cylinder", "capsule") and parts
-    assert TRIES >= 8
+        if kind in ("union", "cut") and params["a_kind"] == "box":  # a box's volume is exact: x·y·z
+            box = params["a_x"] * params["a_y"] * params["a_z"]
+            low, high = (UNION_GAIN * box, np.inf) if kind == "union" else (CUT_KEEP[0] * box, CUT_KEEP[1] * box)
+            assert low < solid.volume() < high, (i, kind, solid.volume(), box)
+            checked += 1
+    assert checked > 50
 
 
 def test_bad_specs_and_ids_are_named(tmp_path):
