@@ -44,6 +44,9 @@ def train(
                                help="teacher: non-graspable (the task), perturbed (references pushed aside: a check that it learns) or mixed (either, even odds)."),
     perturbation: float = typer.Option(1.0, "--perturbation", min=0.0, max=1.0,
                                        help="teacher: how far perturbed starts go, a share of 8 cm and 90° (above 1/6)."),
+    max_rise: float = typer.Option(None, "--max-rise", min=0.0,
+                                   help="teacher: keep only starts with a reference whose centre of mass is at most this "
+                                        "much higher (m): reachable by pushing and toppling; default every start."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
     seed: int = typer.Option(0, "--seed"),
@@ -53,7 +56,7 @@ def train(
     sets = open_sets(graspsets)
     if task == "teacher":
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
-                       _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation})
+                       _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise})
     elif task == "student":
         _train_student(sets, out, teacher, envs, iterations, resume, seed)
     else:
@@ -160,6 +163,9 @@ def eval_(
     robot: Path = typer.Option(None, "--robot", exists=True, dir_okay=False,
                                help="teacher: a Panda MJCF in place of the one the policy trained with."),
     robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site."),
+    max_rise: float = typer.Option(None, "--max-rise", min=0.0,
+                                   help="teacher: only starts with a reference at most this much higher (m); default every "
+                                        "non-graspable start, whatever the training kept."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Evaluate a trained network on a build's objects: the field's transition signal at rest
@@ -171,7 +177,7 @@ def eval_(
         _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed)
     elif task == "teacher":
         _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,
-                      _robot(robot, robot_site))
+                      _robot(robot, robot_site) | {"max_rise": max_rise})
     else:
         _eval_field(checkpoint, graspsets, split or "test", out, poses, perturbed, seed)
 
@@ -234,7 +240,7 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
 
 
 def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, out: Path,
-                  seed: int, robot: dict) -> None:
+                  seed: int, env_config: dict) -> None:
     import json
 
     from rich.table import Table
@@ -249,7 +255,7 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
     with progress() as bar:
         task_id = bar.add_task("episodes (drawing initial states first)", total=len(objects) * episodes)
         try:
-            report, rows = evaluate(policy, sets, objects, config, progress=lambda done, total: bar.update(task_id, completed=done, total=total), **robot)
+            report, rows = evaluate(policy, sets, objects, config, progress=lambda done, total: bar.update(task_id, completed=done, total=total), **env_config)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     json_path.parent.mkdir(parents=True, exist_ok=True)

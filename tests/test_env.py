@@ -268,3 +268,26 @@ def test_mixed_starts_draw_both_kinds(build, monkeypatch, tmp_path):
         assert 0 < sum(kinds) < len(kinds)
     finally:
         env.close()
+
+
+def test_a_largest_rise_keeps_the_starts_a_topple_can_reach(env, build, monkeypatch, tmp_path):
+    """`max_rise` keeps the starts from which some reference's centre of mass (trimesh's, of the
+    moved mesh) is at most that much higher. The cracker box lies flat in every start here and
+    stands on a side in its references: each needs a lift of centimetres, so a bound below that
+    leaves it out, with the reason, and a bound above keeps every start."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    sets = shards.open(str(build))
+    mesh = SimObject(sets.local_assets("cracker_box")).mesh
+    height = lambda T: mesh.copy().apply_transform(T).center_mass[2]  # noqa: E731
+    starts, refs = env.objects[0].initial.T_world_obj, env.objects[0].refs
+    rises = np.array([min(height(r) for r in refs) - height(s) for s in starts])
+    assert rises.min() > 0.03
+    kept = GompEnv(build, 2, seed=3, max_rise=float(np.median(rises)), **CONFIG)
+    try:
+        chosen = kept.objects[0].initial.T_world_obj
+        assert 0 < len(chosen) < len(starts) and len(chosen) == (rises <= np.median(rises)).sum()
+        assert all(min(height(r) for r in refs) - height(s) <= np.median(rises) + 1e-9 for s in chosen)
+    finally:
+        kept.close()
+    with pytest.raises(ValueError, match="at most 0.01 m higher"):
+        GompEnv(build, 2, seed=3, max_rise=0.01, **CONFIG)

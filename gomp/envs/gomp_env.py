@@ -33,7 +33,7 @@ from tensordict import TensorDict
 from rsl_rl.env import VecEnv
 
 from gomp.envs.ik import DiffIK
-from gomp.envs.initial import InitialParams, cached
+from gomp.envs.initial import InitialParams, cached, within_rise
 from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
 from gomp.field import SUCCESS_BONUS, W_MANIP, W_REACH, GraspabilityField, is_success, reaching_reward, total_reward
@@ -81,6 +81,11 @@ class EnvConfig:
     density: tuple[float, float] = (500.0, 1500.0)
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
     initial: InitialParams = field(default_factory=InitialParams)
+    max_rise: float | None = None
+    """Keep only the non-graspable starts from which some reference's centre of mass is at most
+    this much higher (m; `initial.least_rise`): pushes and topples can reach those, while lifting
+    an object onto a higher face is out of reach of a closed gripper on an open table (a book
+    lying flat). None keeps every non-graspable start, the paper's task as drawn."""
     success_bonus: float = SUCCESS_BONUS
     reward_weights: tuple[float, float] = (W_REACH, W_MANIP)
     """w_r and w_m (the paper's 0.2 and 1.0); a diagnostic run may weigh one term alone."""
@@ -126,6 +131,7 @@ class GompEnv(VecEnv):
         candidates = [_Object(sets, object_id, self.cfg, regrasp) for object_id in (objects or sets.object_ids)]
         self.objects = [o for o in candidates if len(o.initial.T_world_obj)]
         self.left_out = {o.object_id: f"none of its {o.initial.resting} resting poses is non-graspable"
+                         + ("" if self.cfg.max_rise is None else f" with a reference at most {self.cfg.max_rise} m higher")
                          for o in candidates if not len(o.initial.T_world_obj)}
         """Objects with nothing to start from (graspable however they land), with the reason."""
         if not self.objects:
@@ -341,8 +347,10 @@ class _Object:
         obj = SimObject(sets.local_assets(object_id))
         self.scene = ArmScene(obj, cfg.scales, cfg.timestep, cfg.robot, cfg.robot_site)
         self.object_id = object_id
-        self.initial = cached(record, obj, cfg.initial, regrasp, default_cache_dir() / "initial-states")
         self.refs = np.asarray(record["ref_T_world_obj"], dtype=np.float64)
+        self.initial = cached(record, obj, cfg.initial, regrasp, default_cache_dir() / "initial-states")
+        if cfg.max_rise is not None:
+            self.initial = within_rise(self.initial, self.refs, obj.mesh.center_mass, cfg.max_rise)
         self.ref_grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)
         self.keypoints = np.asarray(record["keypoints"], dtype=np.float64)
         self.diagonal = float(np.linalg.norm(np.asarray(record["bbox_max"], dtype=np.float64) - record["bbox_min"]))

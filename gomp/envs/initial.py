@@ -57,6 +57,26 @@ def draw(record: dict, obj: SimObject, params: InitialParams, regrasp: RegraspPa
     return InitialStates(kept, dbar, len(poses))
 
 
+def least_rise(starts: np.ndarray, refs: np.ndarray, com: np.ndarray) -> np.ndarray:
+    """Per start (N, 4, 4), the least rise (m) of the centre of mass `com` (object frame) to any
+    reference (G, 4, 4); negative where a reference is lower. A closed gripper on an open table
+    can push, turn and topple an object, but raising it onto a higher face needs it tipped over an
+    edge by a side push, which static friction allows only where μ ≥ (half the face's width) /
+    (the push's height): 2.5 for a book lying flat, 1.3 for the cracker box, against table
+    frictions of 0.3–0.8 (BENCHMARKS.md, issue 18)."""
+    def height(T: np.ndarray) -> np.ndarray:
+        return (T[:, :3, :3] @ com + T[:, :3, 3])[:, 2]
+
+    return height(refs).min() - height(starts)
+
+
+def within_rise(states: InitialStates, refs: np.ndarray, com: np.ndarray, max_rise: float) -> InitialStates:
+    """The starts from which a reference is at most `max_rise` (m) higher: the task where pushing
+    and toppling can reach a reference."""
+    keep = least_rise(states.T_world_obj, refs, com) <= max_rise if len(states.T_world_obj) else np.zeros(0, dtype=bool)
+    return InitialStates(states.T_world_obj[keep], states.dbar[keep], states.resting)
+
+
 def cached(record: dict, obj: SimObject, params: InitialParams, regrasp: RegraspParams, folder: Path) -> InitialStates:
     """`draw`, read from `folder` when the same assets and parameters drew it before."""
     key = canonical_json({"mesh": sha256_file(obj.assets / "mesh.obj"), "xml": sha256_file(obj.xml),

@@ -106,7 +106,7 @@ def runner_config(config: StudentConfig, teacher: dict) -> dict:
 def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig = StudentConfig(), resume: bool = False,
           progress: Callable[[int, dict], None] | None = None, **env_config) -> list[dict]:
     """Distil (or, with `resume`, continue distilling) the teacher at `teacher_path` into a
-    student in folder `out`, on the objects the teacher trained on; returns the curve."""
+    student in folder `out`, on the objects and starts the teacher trained on; returns the curve."""
     teacher = read_policy(teacher_path)
     objects = [i for i in teacher["training_objects"] if i in sets.object_ids]
     if not objects:
@@ -114,7 +114,7 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
     env = GompEnv(sets, config.envs, objects=objects, seed=config.seed, partial_cloud=True,
-                  **(teacher.get("env", {}) | env_config))
+                  **({"max_rise": teacher.get("max_rise")} | teacher.get("env", {}) | env_config))
     env.set_stage(REST_SPEEDS[1], tuple(teacher["action_scale"]))
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics

@@ -102,8 +102,8 @@ def runner_config(config: TeacherConfig) -> dict:
 def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, env_config: dict,
                  resume: bool) -> tuple[TeacherConfig, list[str] | None, dict]:
     """The configuration, objects and environment settings to train with: the caller's, or with
-    `resume` and a `teacher.json` in `out`, the run's own (its PPO settings, objects, starts and
-    their perturbation, robot) with only the iteration count from the caller, since a continued
+    `resume` and a `teacher.json` in `out`, the run's own (its PPO settings, objects, starts, their
+    perturbation and largest rise, robot) with only the iteration count from the caller, since a continued
     run must be the same run. Settings an older `teacher.json` lacks take today's defaults."""
     path = out / "teacher.json"
     if not (resume and path.exists()):
@@ -112,7 +112,8 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     known = {f.name for f in fields(TeacherConfig)}
     saved = TeacherConfig(**({k: v for k, v in meta["config"].items() if k in known} | {"iterations": config.iterations}))
     return saved, meta["training_objects"], env_config | meta.get("env", {}) | {
-        "starts": meta.get("starts", "non-graspable"), "perturbation": meta.get("perturbation", 1.0)}
+        "starts": meta.get("starts", "non-graspable"), "perturbation": meta.get("perturbation", 1.0),
+        "max_rise": meta.get("max_rise")}
 
 
 def latest_checkpoint(folder: Path) -> Path | None:
@@ -142,6 +143,7 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
     meta = {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
             "env": {k: env_config[k] for k in ("robot", "robot_site") if k in env_config},
             "starts": env_config.get("starts", "non-graspable"), "perturbation": env_config.get("perturbation", 1.0),
+            "max_rise": env_config.get("max_rise"),
             "split": sets.split().to_dict(),
             "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
             "shards": {s["path"]: s["sha256"] for s in sets.shards}}

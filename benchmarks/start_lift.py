@@ -1,0 +1,60 @@
+"""How far the teacher's task must lift each object: from its non-graspable starts to its references.
+
+    .venv/bin/python benchmarks/start_lift.py --graspsets OUT [--objects a,b] [--json FILE]
+
+Every start the environment draws is a resting pose where no top-down grasp works, and every
+reference is a resting pose where one does, on another face (a turn of ~90°). Whether a push
+and a topple can get there, or the object must be stood up onto a higher face, shows in the
+height of its centre of mass: a reference lower than the start is reachable by toppling, one
+only higher needs the object lifted against gravity by a closed gripper on an open table. For
+each object: drops that came to rest, the non-graspable share, the least rise of the centre of
+mass to any reference (median over the starts, cm), and the share of starts with a reference no
+higher than themselves (within 5 mm).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from gomp.envs.gomp_env import EnvConfig, _Object
+from gomp.envs.initial import least_rise
+from gomp_data import shards
+from gomp_data.sim import RegraspParams, SimObject
+
+LEVEL = 0.005
+"""Rises within 5 mm count as level: resting poses on the same face differ by that much."""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--graspsets", required=True)
+    parser.add_argument("--objects")
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    sets = shards.open(args.graspsets)
+    config, regrasp = EnvConfig(), RegraspParams.from_build(sets.manifest["build"])
+    split = sets.split()
+    side = {i: name for name in ("training", "validation", "test") for i in split.side(name)}
+    rows = []
+    for object_id in args.objects.split(",") if args.objects else sets.object_ids:
+        obj = _Object(sets, object_id, config, regrasp)
+        starts, refs = obj.initial.T_world_obj, obj.refs
+        row = {"object_id": object_id, "side": side.get(object_id, "-"), "resting": obj.initial.resting,
+               "non_graspable": len(starts) / max(obj.initial.resting, 1), "references": len(refs)}
+        if len(starts) and len(refs):
+            rise = least_rise(starts, refs, SimObject(sets.local_assets(object_id)).mesh.center_mass)
+            row |= {"median_rise_cm": float(np.median(rise) * 100), "toppling_share": float(np.mean(rise <= LEVEL))}
+        rows.append(row)
+        print(f"{object_id:28s} {row['side']:10s} non-graspable {row['non_graspable']:4.0%} of {row['resting']:3d}"
+              + (f"  least rise {row['median_rise_cm']:6.1f} cm  reachable by toppling {row['toppling_share']:4.0%}"
+                 if "median_rise_cm" in row else ""))
+    if args.json:
+        args.json.write_text(json.dumps({"graspsets": args.graspsets, "objects": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
