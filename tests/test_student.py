@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -97,8 +98,10 @@ def test_a_short_distillation_trains_the_student_on_the_papers_loss_and_resumes(
     saved = torch.load(out / "model_1.pt", weights_only=False)
     labelled = read_policy(teacher_path)["actor_state_dict"]
     assert all(torch.equal(saved["teacher_state_dict"][k], labelled[k]) for k in labelled)  # the teacher only labels
-    resumed = train(sets, out, teacher_path, StudentConfig(envs=2, iterations=3, save_interval=1), resume=True, **ENV)
+    resumed = train(sets, out, teacher_path, StudentConfig(envs=2, iterations=3, save_interval=1, learning_rate=5e-4),
+                    resume=True, **ENV)  # a resume continues the run's own settings
     assert [c["iteration"] for c in resumed] == [0, 1, 2]
+    assert json.loads((out / "student.json").read_text())["config"] == asdict(replace(config, iterations=3))
     after = torch.load(out / "model_2.pt", weights_only=False)
     assert any(not torch.equal(saved["student_state_dict"][k], after["student_state_dict"][k]) for k in after["student_state_dict"])
     exported = torch.load(out / "student.pt", weights_only=False)

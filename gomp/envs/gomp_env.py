@@ -84,8 +84,8 @@ class EnvConfig:
     max_rise: float | None = None
     """Keep only the non-graspable starts from which some reference's centre of mass is at most
     this much higher (m; `initial.least_rise`): pushes and topples can reach those, while lifting
-    an object onto a higher face is out of reach of a closed gripper on an open table (a book
-    lying flat). None keeps every non-graspable start, the paper's task as drawn."""
+    a flat object onto a higher face needs more friction than the contacts have (a book lying
+    flat). None keeps every non-graspable start, the task as drawn."""
     success_bonus: float = SUCCESS_BONUS
     reward_weights: tuple[float, float] = (W_REACH, W_MANIP)
     """w_r and w_m (the paper's 0.2 and 1.0); a diagnostic run may weigh one term alone."""

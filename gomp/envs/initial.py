@@ -60,10 +60,11 @@ def draw(record: dict, obj: SimObject, params: InitialParams, regrasp: RegraspPa
 def least_rise(starts: np.ndarray, refs: np.ndarray, com: np.ndarray) -> np.ndarray:
     """Per start (N, 4, 4), the least rise (m) of the centre of mass `com` (object frame) to any
     reference (G, 4, 4); negative where a reference is lower. A closed gripper on an open table
-    can push, turn and topple an object, but raising it onto a higher face needs it tipped over an
-    edge by a side push, which static friction allows only where μ ≥ (half the face's width) /
-    (the push's height): 2.5 for a book lying flat, 1.3 for the cracker box, against table
-    frictions of 0.3–0.8 (BENCHMARKS.md, issue 18)."""
+    can push, turn and topple an object, but raising it onto a higher face means tipping it over a
+    bottom edge by a push at some height h, which holds (the pivot not sliding) only where the
+    friction coefficient is at least (the centre of mass's horizontal distance from that edge) / h:
+    2.5 for the primitives' book lying flat, 1.3 for the cracker box, 0.7 for the tissue pack,
+    where the environment's contacts have 0.3–0.8 (BENCHMARKS.md, issue 18)."""
     def height(T: np.ndarray) -> np.ndarray:
         return (T[:, :3, :3] @ com + T[:, :3, 3])[:, 2]
 

@@ -26,7 +26,7 @@ from rsl_rl.runners import DistillationRunner
 
 from gomp.envs import GompEnv
 from gomp.modules.student import student_loss
-from gomp.runners.teacher import REST_SPEEDS, ended_episodes, read_policy, record, resumed, run_to
+from gomp.runners.teacher import REST_SPEEDS, ended_episodes, read_policy, record, resumed, run_to, saved_config
 from gomp_data.errors import ConfigError
 from gomp_data.files import atomic_path, atomic_write_text
 from gomp_data.plots import plot_losses
@@ -106,7 +106,11 @@ def runner_config(config: StudentConfig, teacher: dict) -> dict:
 def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig = StudentConfig(), resume: bool = False,
           progress: Callable[[int, dict], None] | None = None, **env_config) -> list[dict]:
     """Distil (or, with `resume`, continue distilling) the teacher at `teacher_path` into a
-    student in folder `out`, on the objects and starts the teacher trained on; returns the curve."""
+    student in folder `out`, on the objects and starts the teacher trained on; returns the curve.
+    With `resume`, the run's own configuration (`student.json`) holds, only `iterations` from `config`."""
+    saved = out / "student.json"
+    if resume and saved.exists():  # a continued run is the same run: its own settings, only the iterations new
+        config = saved_config(json.loads(saved.read_text()), config)
     teacher = read_policy(teacher_path)
     objects = [i for i in teacher["training_objects"] if i in sets.object_ids]
     if not objects:

@@ -109,11 +109,17 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     if not (resume and path.exists()):
         return config, objects, env_config
     meta = json.loads(path.read_text())
-    known = {f.name for f in fields(TeacherConfig)}
-    saved = TeacherConfig(**({k: v for k, v in meta["config"].items() if k in known} | {"iterations": config.iterations}))
-    return saved, meta["training_objects"], env_config | meta.get("env", {}) | {
+    return saved_config(meta, config), meta["training_objects"], env_config | meta.get("env", {}) | {
         "starts": meta.get("starts", "non-graspable"), "perturbation": meta.get("perturbation", 1.0),
         "max_rise": meta.get("max_rise")}
+
+
+def saved_config(meta: dict, config):
+    """A run's configuration as its record (`teacher.json`, `student.json`) saved it, with the
+    iteration count of `config` (a dataclass of the same kind): settings an older record lacks
+    take today's defaults."""
+    known = {f.name for f in fields(config)}
+    return type(config)(**({k: v for k, v in meta["config"].items() if k in known} | {"iterations": config.iterations}))
 
 
 def latest_checkpoint(folder: Path) -> Path | None:
