@@ -44,6 +44,8 @@ def train(
                                help="teacher: non-graspable (the task), perturbed (references pushed aside: a check that it learns) or mixed (either, even odds)."),
     perturbation: float = typer.Option(1.0, "--perturbation", min=0.0, max=1.0,
                                        help="teacher: how far perturbed starts go, a share of 8 cm and 90° (above 1/6)."),
+    episode_steps: int = typer.Option(300, "--episode-steps", min=1,
+                                      help="teacher: control steps an episode (the paper's 300, 30 s); evaluation keeps 300."),
     max_rise: float = typer.Option(None, "--max-rise", min=0.0,
                                    help="teacher: keep only starts with a reference whose centre of mass is at most this "
                                         "much higher (m): reachable by pushing and toppling; default every start."),
@@ -56,7 +58,8 @@ def train(
     sets = open_sets(graspsets)
     if task == "teacher":
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
-                       _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise})
+                       _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
+                                                     "episode_steps": episode_steps})
     elif task == "student":
         _train_student(sets, out, teacher, envs, iterations, resume, seed)
     else:

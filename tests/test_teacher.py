@@ -70,11 +70,11 @@ def test_a_short_run_checkpoints_and_resumes(sets, trained):
     assert (out / "curve.png").stat().st_size > 0 and list(out.glob("events.out.tfevents.*"))
     saved = torch.load(out / "model_1.pt", weights_only=False)
     resumed = train(sets, out, TeacherConfig(envs=2, iterations=3, save_interval=1, mini_batches=1, schedule="fixed"),
-                    resume=True, starts="perturbed", **ENV)  # a resume continues the run's own settings
+                    resume=True, starts="perturbed", **(ENV | {"episode_steps": 30}))  # a resume continues the run's own settings
     assert [c["iteration"] for c in resumed] == [0, 1, 2] and latest_checkpoint(out).name == "model_2.pt"
     meta = json.loads((out / "teacher.json").read_text())
     assert meta["config"] | {"iterations": 2} == asdict(TeacherConfig(envs=4, iterations=2, save_interval=1, mini_batches=2))
-    assert meta["starts"] == "non-graspable" and meta["config"]["iterations"] == 3
+    assert meta["starts"] == "non-graspable" and meta["episode_steps"] == 12 and meta["config"]["iterations"] == 3
     after = torch.load(out / "model_2.pt", weights_only=False)
     assert saved["iter"] == 1 and after["iter"] == 2
     moved = [not torch.equal(saved["actor_state_dict"][k], after["actor_state_dict"][k]) for k in saved["actor_state_dict"]]

@@ -24,6 +24,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from gomp.envs import GompEnv
+from gomp.envs.gomp_env import EnvConfig
 from gomp.modules.point_model import POINT_WIDTHS, POINTS
 from gomp_data.errors import ConfigError
 from gomp_data.files import atomic_path, atomic_write_text
@@ -103,7 +104,7 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
                  resume: bool) -> tuple[TeacherConfig, list[str] | None, dict]:
     """The configuration, objects and environment settings to train with: the caller's, or with
     `resume` and a `teacher.json` in `out`, the run's own (its PPO settings, objects, starts, their
-    perturbation and largest rise, robot) with only the iteration count from the caller, since a continued
+    perturbation and largest rise, episode length, robot) with only the iteration count from the caller, since a continued
     run must be the same run. Settings an older `teacher.json` lacks take today's defaults."""
     path = out / "teacher.json"
     if not (resume and path.exists()):
@@ -111,7 +112,7 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     meta = json.loads(path.read_text())
     return saved_config(meta, config), meta["training_objects"], env_config | meta.get("env", {}) | {
         "starts": meta.get("starts", "non-graspable"), "perturbation": meta.get("perturbation", 1.0),
-        "max_rise": meta.get("max_rise")}
+        "max_rise": meta.get("max_rise"), "episode_steps": meta.get("episode_steps", EnvConfig.episode_steps)}
 
 
 def saved_config(meta: dict, config):
@@ -149,7 +150,7 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
     meta = {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
             "env": {k: env_config[k] for k in ("robot", "robot_site") if k in env_config},
             "starts": env_config.get("starts", "non-graspable"), "perturbation": env_config.get("perturbation", 1.0),
-            "max_rise": env_config.get("max_rise"),
+            "max_rise": env_config.get("max_rise"), "episode_steps": env_config.get("episode_steps", EnvConfig.episode_steps),
             "split": sets.split().to_dict(),
             "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
             "shards": {s["path"]: s["sha256"] for s in sets.shards}}
