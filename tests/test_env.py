@@ -291,3 +291,21 @@ def test_a_largest_rise_keeps_the_starts_a_topple_can_reach(env, build, monkeypa
         kept.close()
     with pytest.raises(ValueError, match="at most 0.01 m higher"):
         GompEnv(build, 2, seed=3, max_rise=0.01, **CONFIG)
+
+
+def test_the_reach_term_can_measure_to_the_surface(build, monkeypatch, tmp_path):
+    """With `reach_to="surface"` the reach term shapes the hand's distance to the nearest point
+    of the object's cloud (the observation's, recomputed here from it), which is shorter than the
+    distance to the object's centre."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    env = GompEnv(build, 4, seed=3, reach_to="surface", **CONFIG)
+    try:
+        obs, _, _, _ = env.step(torch.tensor([[0.2, 0.0, -0.8, 0.0, 0.0, 0.0]]).repeat(4, 1))
+        poses, tcp = object_state(env)
+        nearest = np.linalg.norm(obs["cloud"].double().numpy() - tcp[:, None], axis=-1).min(1)
+        np.testing.assert_allclose(env.reach.numpy(), nearest, atol=1e-5)
+        assert (env.reach.numpy() < np.linalg.norm(tcp - poses[:, :3, 3], axis=1)).all()
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="reach_to"):
+        GompEnv(build, 2, reach_to="hand", **CONFIG)

@@ -87,6 +87,11 @@ class EnvConfig:
     a flat object onto a higher face needs more friction than the contacts have (a book lying
     flat). None keeps every non-graspable start, the task as drawn."""
     success_bonus: float = SUCCESS_BONUS
+    reach_to: str = "centre"
+    """What the reach term measures the hand's distance to: the object's "centre" (its frame's
+    origin; the paper's "distance to the object") or its "surface" (the nearest point of its
+    cloud). Towards the centre, a hand that has arrived keeps being drawn down into the object:
+    a third of the near-push episodes tipped it (BENCHMARKS.md, issue 18)."""
     reward_weights: tuple[float, float] = (W_REACH, W_MANIP)
     """w_r and w_m (the paper's 0.2 and 1.0); a diagnostic run may weigh one term alone."""
     starts: str = "non-graspable"
@@ -120,6 +125,8 @@ class GompEnv(VecEnv):
     def __init__(self, graspsets, num_envs: int, objects: list[str] | None = None, seed: int = 0,
                  device: str = "cpu", **config) -> None:
         self.cfg = EnvConfig(**config)
+        if self.cfg.reach_to not in ("centre", "surface"):
+            raise ValueError(f"reach_to={self.cfg.reach_to!r}: choose centre or surface")
         if self.cfg.starts not in STARTS:
             raise ValueError(f"starts={self.cfg.starts!r}: choose one of {', '.join(STARTS)}")
         if not SUCCESS.angle / TURN < self.cfg.perturbation <= 1.0:
@@ -211,7 +218,7 @@ class GompEnv(VecEnv):
         state = self.state()
         poses = torch.from_numpy(state["T_obj"])
         manip = self.field.step(poses)
-        reach_now = torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))
+        reach_now = self._reach(state)
         speeds = torch.from_numpy(np.linalg.norm(state["linvel"], axis=1)), torch.from_numpy(np.linalg.norm(state["angvel"], axis=1))
         unstable |= torch.from_numpy(np.abs(state["T_obj"][:, :3, 3]).max(1) > FAR) | (speeds[0] > FAST)
         tolerances = replace(SUCCESS, linvel=self.rest_speeds[0], angvel=self.rest_speeds[1])
@@ -297,7 +304,7 @@ class GompEnv(VecEnv):
             index = torch.as_tensor(ids)
             self.field.reset(torch.from_numpy(state["T_obj"]), index)
             self.start[ids] = state["T_obj"][ids]
-            self.reach[index] = torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))[index]
+            self.reach[index] = self._reach(state)[index]
 
     def _start(self, obj: "_Object") -> tuple[np.ndarray, str]:
         """An episode's initial object pose at the object's own scale, and its kind (`EnvConfig.starts`)."""
@@ -324,6 +331,13 @@ class GompEnv(VecEnv):
         T_tcp[:, :3, 3] = tcp
         return {"q": qpos[:, scene.arm_qpos], "qvel": qvel[:, scene.arm_dof], "tcp": tcp, "T_tcp": T_tcp, "T_obj": T_obj,
                 "linvel": qvel[:, scene.dof:scene.dof + 3], "angvel": np.einsum("nij,nj->ni", T_obj[:, :3, :3], angvel_local)}
+
+    def _reach(self, state: dict[str, np.ndarray]) -> torch.Tensor:
+        """The hand's distance to the object (m) that the reach term shapes (`EnvConfig.reach_to`)."""
+        if self.cfg.reach_to == "surface":
+            offsets = self._cloud(state["T_obj"]) - state["tcp"][:, None]
+            return torch.from_numpy(np.sqrt(np.square(offsets).sum(-1).min(1)))
+        return torch.from_numpy(np.linalg.norm(state["tcp"] - state["T_obj"][:, :3, 3], axis=1))
 
     def _cloud(self, T_obj: np.ndarray) -> np.ndarray:
         """The object's full point cloud (the shard's observation sample, scaled) at its pose."""
