@@ -74,7 +74,7 @@ def least_rise(starts: np.ndarray, refs: np.ndarray, com: np.ndarray) -> np.ndar
 def within_rise(states: InitialStates, refs: np.ndarray, com: np.ndarray, max_rise: float) -> InitialStates:
     """The starts from which a reference is at most `max_rise` (m) higher: the task where pushing
     and toppling can reach a reference."""
-    keep = least_rise(states.T_world_obj, refs, com) <= max_rise if len(states.T_world_obj) else np.zeros(0, dtype=bool)
+    keep = least_rise(states.T_world_obj, refs, com) <= max_rise
     return InitialStates(states.T_world_obj[keep], states.dbar[keep], states.resting)
 
 

@@ -110,9 +110,18 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     if not (resume and path.exists()):
         return config, objects, env_config
     meta = json.loads(path.read_text())
-    return saved_config(meta, config), meta["training_objects"], env_config | meta.get("env", {}) | {
-        "starts": meta.get("starts", "non-graspable"), "perturbation": meta.get("perturbation", 1.0),
-        "max_rise": meta.get("max_rise"), "episode_steps": meta.get("episode_steps", EnvConfig.episode_steps)}
+    return saved_config(meta, config), meta["training_objects"], env_config | meta.get("env", {}) | training_starts(meta)
+
+
+TRAINING_STARTS = ("starts", "perturbation", "max_rise", "episode_steps")
+"""The environment settings that shape a training run's episodes, recorded in `teacher.json`
+beside the robot; evaluation and distillation take none of them but `max_rise`."""
+
+
+def training_starts(settings: dict) -> dict:
+    """`TRAINING_STARTS` from `settings` (the caller's or a record's), `EnvConfig`'s defaults
+    where it lacks them."""
+    return {k: settings.get(k, getattr(EnvConfig, k)) for k in TRAINING_STARTS}
 
 
 def saved_config(meta: dict, config):
@@ -149,9 +158,7 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
            progress: Callable[[int, dict], None] | None, env_config: dict) -> list[dict]:
     meta = {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
             "env": {k: env_config[k] for k in ("robot", "robot_site") if k in env_config},
-            "starts": env_config.get("starts", "non-graspable"), "perturbation": env_config.get("perturbation", 1.0),
-            "max_rise": env_config.get("max_rise"), "episode_steps": env_config.get("episode_steps", EnvConfig.episode_steps),
-            "split": sets.split().to_dict(),
+            **training_starts(env_config), "split": sets.split().to_dict(),
             "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
             "shards": {s["path"]: s["sha256"] for s in sets.shards}}
     atomic_write_text(out / "teacher.json", json.dumps(meta, indent=2) + "\n")
