@@ -95,14 +95,63 @@ def _render(sets, folder: Path) -> None:
     console.print(f"summary: {folder / 'summary.png'}")
 
 
+def _compare(sets, out: str, other: str) -> dict:
+    """Per object built in both, the two grasp sources' yields and coverage (`grasps.compare`)."""
+    from gomp_data.grasps.compare import compare_object, medians, stage_seconds
+
+    theirs = open_sets(other)
+    common = sorted(i for i, e in sets.manifest["objects"].items()
+                    if e["status"] == "ok" and theirs.manifest["objects"].get(i, {}).get("status") == "ok")
+    if not common:
+        raise usage_error(f"--against {other}: no object is built in both")
+    first = sets.manifest["objects"][common[0]]["grasp_sampler"]
+    if theirs.manifest["objects"][common[0]]["grasp_sampler"] == first:
+        raise usage_error(f"--against {other}: both builds' grasps come from {first}; compare a build of the other source")
+    rows = [compare_object(i, (sets.record(i), stage_seconds(out, i)), (theirs.record(i), stage_seconds(other, i)))
+            for i in common]
+    return {"builds": [out, other], "objects": rows, "median": medians(rows)}
+
+
+def _print_comparison(report: dict) -> None:
+    rows = report["objects"]
+    sources = [k for k, v in rows[0].items() if isinstance(v, dict)]
+    covers = [k for k in rows[0] if k.startswith("coverage_of_")]
+    table = Table(title=f"grasp sources on {len(rows)} objects built in both")
+    table.add_column("object")
+    for name in sources:
+        for col in ("successes", "stage s", "successes/s"):
+            table.add_column(f"{name} {col}")
+    for key in covers:
+        table.add_column(key.removeprefix("coverage_of_").replace("_by_", " covered by "))
+
+    def cell(v, fmt: str) -> str:
+        return "—" if v is None else format(v, fmt)
+
+    for r in rows + [{"object_id": "median", **report["median"]}]:
+        cells = [r["object_id"]]
+        for name in sources:
+            cells += [cell(r[name]["successes"], ".0f"), cell(r[name]["stage_seconds"], ".1f"), cell(r[name]["successes_per_second"], ".1f")]
+        table.add_row(*cells, *(cell(r[k], ".2f") for k in covers))
+    console.print(table)
+    console.print("stage s: the grasps stage's wall time (proposals, collision check, trials), known for local builds; "
+                  "coverage: the share of one source's successful grasps within 2 cm and 30° of one of the other's")
+
+
 def inspect(
     out: str = typer.Argument(..., help="A build folder or fsspec URL."),
     object_id: Optional[str] = typer.Option(None, "--object", help="Show one object's details."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
     render: Optional[Path] = typer.Option(None, "--render", help="Write one PNG per object and summary.png here."),
+    against: Optional[str] = typer.Option(None, "--against", help="Another build of the same objects with the other grasp "
+                                          "source: per object, each source's successful grasps per second and its "
+                                          "coverage of the other's successes."),
 ) -> None:
     """What a build holds: objects, references, grasps, success rates and failures."""
     sets = open_sets(out)
+    if against is not None:
+        report = _compare(sets, out, against)
+        typer.echo(json.dumps(report, indent=2)) if as_json else _print_comparison(report)
+        return
     if render is not None:
         _render(sets, render)
         return

@@ -62,6 +62,47 @@ def train(
                   f"{history['step'][-1]} steps ({history['seconds'][-1]:.0f} s): {out}, {out.with_suffix('.png')}")
 
 
+def _load_discriminator(path: Path):
+    from gomp_data.errors import GompDataError
+    from gomp_data.grasps.se3dif.discriminator import load_discriminator
+
+    try:
+        return load_discriminator(path)[0]
+    except GompDataError as e:
+        raise usage_error(f"--discriminator {e}")
+
+
+@sampler_app.command("train-discriminator")
+def train_discriminator(
+    samples: Path = typer.Option(..., "--samples", help="A build whose grasps the sampler proposed (--grasp-sampler "
+                                 "se3dif): its labelled samples are the data."),
+    out: Path = typer.Option(..., "--out", help="Checkpoint file (.pt); the curve goes beside it (.png)."),
+    steps: int = typer.Option(3000, "--steps", min=1),
+    seed: int = typer.Option(0, "--seed"),
+    resume: bool = typer.Option(False, "--resume", help="Continue from --out when it exists."),
+) -> None:
+    """Train a discriminator on the sampler's own successes and failures of a build's training split,
+    validating its ranking (AUC) on the validation split."""
+    from dataclasses import replace
+
+    from gomp_data.errors import GompDataError
+    from gomp_data.grasps.se3dif.discriminator import DiscriminatorTraining, train_discriminator as run
+
+    with progress() as bar:
+        task = bar.add_task("loading objects", total=steps)
+
+        def report(step: int, loss: float, validation: float | None) -> None:
+            text = f"step loss {loss:.3f}" + (f", held-out AUC {validation:.3f}" if validation is not None else "")
+            bar.update(task, completed=step, description=text)
+
+        try:
+            history = run(samples, out, replace(DiscriminatorTraining(), steps=steps, seed=seed), resume=resume, progress=report)
+        except GompDataError as e:
+            raise usage_error(str(e))
+    console.print(f"held-out AUC {history['validation_auc'][0]:.3f} → {history['validation_auc'][-1]:.3f} (best "
+                  f"{max(history['validation_auc']):.3f}) after {history['step'][-1]} steps: {out}, {out.with_suffix('.png')}")
+
+
 @sampler_app.command("sample")
 def sample(
     checkpoint: str = typer.Option("se3dif-compact", "--checkpoint", help="A file, or the shipped se3dif-compact."),
@@ -100,13 +141,15 @@ def evaluate(
     objects: str = typer.Option("ycb", "--objects", help=OBJECTS_HELP),
     out: Path = typer.Option(..., "--out", help="Build folder for the objects' assets and annotator labels (reused when built)."),
     split: str = typer.Option("validation", "--split", help="validation or training (the objects the checkpoint held out "
-                              "or trained on), or all."),
+                              "or trained on), test (its split's test side), held-out (validation and test), or all."),
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated object ids (instead of --split)."),
     n: int = typer.Option(100, "-n", min=1, help="Grasps sampled per object."),
     ycb_mirror: Optional[str] = typer.Option(None, "--ycb-mirror"),
     workers: Optional[int] = typer.Option(None, "--workers", min=1, help="Worker processes for the build."),
     seed: int = typer.Option(0, "--seed", help="The build's seed (the labels' cache key includes it)."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write the figures as JSON."),
+    discriminator: Optional[Path] = typer.Option(None, "--discriminator", help="Rank the oversampled grasps by this "
+                                                 "discriminator (sampler train-discriminator) instead of the energy."),
 ) -> None:
     """Sample for each object, score every grasp with the annotator's collision check and
     MuJoCo trial, and compare with the analytic candidates and random poses."""
@@ -118,10 +161,12 @@ def evaluate(
     from gomp_data.pipelines.stages import default_params
 
     net, meta = _load(checkpoint)
-    splits = {"validation": meta["validation_objects"], "training": meta["training_objects"],
-              "all": meta["training_objects"] + meta["validation_objects"]}
+    ranker = _load_discriminator(discriminator) if discriminator is not None else None
+    test = meta.get("split", {}).get("test", [])  # a checkpoint trained on a build's split knows its test side
+    splits = {"validation": meta["validation_objects"], "training": meta["training_objects"], "test": test,
+              "held-out": meta["validation_objects"] + test, "all": meta["training_objects"] + meta["validation_objects"] + test}
     if not only and split not in splits:
-        raise usage_error(f"--split {split!r}: expected validation, training or all")
+        raise usage_error(f"--split {split!r}: expected one of {', '.join(splits)}")
     ids = [i.strip() for i in only.split(",") if i.strip()] if only else sorted(splits[split])
     try:
         source = open_source(objects, ycb_mirror=ycb_mirror)
@@ -140,13 +185,14 @@ def evaluate(
         task = bar.add_task("objects", total=len(ready))
         for object_id in ready:
             try:
-                rows.append(evaluate_object(net, out, object_id, n, seed))
+                rows.append(evaluate_object(net, out, object_id, n, seed, discriminator=ranker))
             except GompDataError as e:
                 raise usage_error(str(e))
             bar.advance(task)
     if not rows:
         raise usage_error("no object could be evaluated")
-    report = {"checkpoint": str(checkpoint), "split": "only" if only else split, "samples_per_object": n,
+    report = {"checkpoint": str(checkpoint), "discriminator": str(discriminator) if discriminator else None,
+              "split": "only" if only else split, "samples_per_object": n,
               **summarise(rows), "objects": rows}
     table = Table(title=f"{Path(checkpoint).name} on {len(rows)} objects ({report['split']})")
     for column in ("object", "success", "collision-free", "coverage", "EMD", "analytic", "analytic (FCL-clear)", "random"):

@@ -86,6 +86,28 @@ def test_both_grasp_sources_write_one_artifact_set_and_summary(built, tmp_path):
     assert load_summary(folders["analytic"]).checkpoint_sha256 is None and load_summary(folders["se3dif"]).surface_points_drawn is None
 
 
+def test_inspect_compares_the_two_grasp_sources_on_the_objects_built_with_both(built, tmp_path):
+    other = tmp_path / "analytic"
+    result = cli("build", "--objects", "primitives", "--only", "small_cube", "--out", other, "--grasp-sampler", "analytic",
+                 "--grasp-candidates", "60", "--workers", "1", env=os.environ | {"GOMP_DATA_CACHE": str(built.parent / "cache")})
+    assert result.returncode == 0, result.stderr
+    shown = cli("inspect", built, "--against", other, "--json")
+    assert shown.returncode == 0, shown.stderr
+    report = json.loads(shown.stdout)
+    (row,) = report["objects"]  # soda_can is built in one of them only
+    assert row["object_id"] == "small_cube"
+    for name, build in (("se3dif", built), ("analytic", other)):
+        record = json.loads((build / "objects" / "small_cube" / "stage-grasps.json").read_text())
+        assert row[name]["successes"] == record["summary"]["successes"] > 0
+        assert row[name]["stage_seconds"] == record["seconds"] > 0
+        assert row[name]["successes_per_second"] == pytest.approx(row[name]["successes"] / record["seconds"])
+    for key in ("coverage_of_analytic_by_se3dif", "coverage_of_se3dif_by_analytic"):
+        assert 0.0 < row[key] <= 1.0, key
+    assert report["median"]["se3dif"]["successes"] == row["se3dif"]["successes"]
+    same = cli("inspect", built, "--against", built, env=os.environ | {"COLUMNS": "1000"})
+    assert same.returncode == 2 and "both builds' grasps come from se3dif" in same.stderr, same.stdout + same.stderr
+
+
 @pytest.mark.parametrize("kind", ["missing", "truncated", "random bytes", "another torch file"])
 def test_a_bad_checkpoint_is_a_usage_error_before_any_object_is_built(kind, tmp_path):
     checkpoint = tmp_path / "sampler.pt"

@@ -9,8 +9,10 @@ noise (Tweedie). Gradient evaluations per grasp: `sampling_steps` + 1, times `ov
 
 With `oversample` k > 1 the k·n drawn grasps are ranked and n kept: first those whose open hand
 (the annotator's palm and finger boxes) holds none of the object's cloud points, then by energy
-at σ_min. The energy alone ranks collisions poorly (it never saw a colliding grasp in
-training), and a grasp that collides is a failure whatever its energy.
+at σ_min, or by a discriminator's score when one is given (`discriminator`: trained on the
+sampler's failures as well as its successes). The energy alone ranks collisions poorly (it
+never saw a colliding grasp in training), and a grasp that collides is a failure whatever its
+energy.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 import torch
 
 from gomp_data.grasps.se3dif.data import normalised_cloud
+from gomp_data.grasps.se3dif.discriminator import GraspDiscriminator, scores
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations
 from gomp_data.grasps.se3dif.model import GraspDiffusionField, Shape
 from gomp_data.gripper import collision_boxes
@@ -30,15 +33,17 @@ def noise_levels(net: GraspDiffusionField) -> torch.Tensor:
 
 
 @torch.no_grad()
-def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int = 0, batch: int = 512) -> np.ndarray:
+def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int = 0, batch: int = 512,
+                  discriminator: GraspDiscriminator | None = None) -> np.ndarray:
     """(n, 4, 4) grasps (object frame, float64) for an object given by its oriented surface
     cloud (N, 6): points (m) and outward normals, as `data.surface_cloud` gives. With the
     configuration's `oversample` k > 1, k·n grasps are drawn and the best n returned: those clear
-    of the cloud first, then by energy at σ_min (see the module docstring), for k times the cost."""
+    of the cloud first, then by energy at σ_min or by `discriminator`'s score (see the module
+    docstring), for k times the cost."""
     k = net.config.oversample
-    shape, centre = _shape(net, cloud, seed)
+    shape, centre = encoded(net, cloud, seed)
     drawn = _langevin(net, shape, centre, k * n, seed, batch)
-    return _ranked(net, shape, centre, cloud, drawn, n) if k > 1 else drawn
+    return _ranked(net, shape, centre, cloud, drawn, n, discriminator, seed) if k > 1 else drawn
 
 
 def _langevin(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, n: int, seed: int, batch: int) -> np.ndarray:
@@ -60,7 +65,7 @@ def _langevin(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, n: int
     return np.concatenate(out) if out else np.zeros((0, 4, 4))
 
 
-def _shape(net: GraspDiffusionField, cloud: np.ndarray, seed: int):
+def encoded(net: GraspDiffusionField, cloud: np.ndarray, seed: int):
     """The encoded object and the centre its grasps are normalised about."""
     c = net.config
     rng = np.random.default_rng(seed)
@@ -69,14 +74,22 @@ def _shape(net: GraspDiffusionField, cloud: np.ndarray, seed: int):
     return net.encode(torch.as_tensor(normalised_cloud(points, centre, c.scale), dtype=torch.float32)[None]), centre
 
 
-def _ranked(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, cloud: np.ndarray, grasps: np.ndarray, n: int) -> np.ndarray:
-    """The n best of `grasps`: clear of the cloud before colliding, then lowest energy first."""
+def _ranked(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, cloud: np.ndarray, grasps: np.ndarray, n: int,
+            discriminator: GraspDiscriminator | None, seed: int) -> np.ndarray:
+    """The n best of `grasps`: clear of the cloud before colliding, then lowest energy (or highest
+    discriminator score) first."""
+    cost = -scores(discriminator, cloud, grasps, seed) if discriminator is not None else energies(net, shape, centre, grasps)
+    order = np.lexsort((cost, hand_holds_points(grasps, cloud[:, :3])))
+    return grasps[np.sort(order[:n])]
+
+
+@torch.no_grad()
+def energies(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, grasps: np.ndarray) -> np.ndarray:
+    """(G,) energies at σ_min of grasps (object frame) on an encoded object (`encoded`)."""
     c = net.config
     R = torch.as_tensor(grasps[:, :3, :3], dtype=torch.float32)[None]
     t = torch.as_tensor(c.scale * (grasps[:, :3, 3] - centre), dtype=torch.float32)[None]
-    energy = net.energy(R, t, torch.full((1, len(grasps)), c.sigma_min), shape)[0].numpy()
-    order = np.lexsort((energy, hand_holds_points(grasps, cloud[:, :3])))
-    return grasps[np.sort(order[:n])]
+    return net.energy(R, t, torch.full((1, len(grasps)), c.sigma_min), shape)[0].numpy()
 
 
 def hand_holds_points(grasps: np.ndarray, points: np.ndarray, chunk: int = 512) -> np.ndarray:
