@@ -4,7 +4,7 @@
         --discriminator /tmp/s20/disc-shipped.pt [--sampler se3dif-compact] [--sides validation,test] [--json FILE]
 
 For each object of the build's chosen split sides (held-out families by default) whose
-collision-free samples include successes and failures: the AUC of each ranking (the chance that a
+sampler samples include collision-free successes and failures: the AUC of each ranking (the chance that a
 success is ranked above a failure) and the success rate of the quarter each ranks first, beside
 the rate of all of them. A build's stored samples are what the sampler kept (clear of the cloud,
 lowest energy, of four drawn for each), so both rankings are compared on the same kept set. No
@@ -20,22 +20,20 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from gomp_data.grasps.artifacts import load_grasps, load_summary
+from gomp_data.grasps.artifacts import load_grasps
 from gomp_data.grasps.se3dif.checkpoints import resolve
 from gomp_data.grasps.se3dif.data import surface_cloud
-from gomp_data.grasps.se3dif.discriminator import auc, load_discriminator, scores
+from gomp_data.grasps.se3dif.discriminator import auc, labelled_objects, load_discriminator, scores
 from gomp_data.grasps.se3dif.sample import encoded, energies
 from gomp_data.grasps.se3dif.train import load
 from gomp_data.splits import read_split
 
 
-def object_row(build: Path, object_id: str, sampler, discriminator, seed: int) -> dict | None:
+def object_row(build: Path, object_id: str, sampler, discriminator, seed: int) -> dict:
     folder = build / "objects" / object_id
     labels = load_grasps(folder / "grasps")
     free = ~labels["collision"]
     T, success = labels["T_obj_grasp"][free], labels["success"][free]
-    if success.all() or not success.any():
-        return None
     mesh = trimesh.load(folder / "assets" / "mesh.obj", force="mesh", process=False)
     cloud = surface_cloud(mesh, np.random.default_rng(seed + 1))  # not the cloud the discriminator trained with
     shape, centre = encoded(sampler, cloud, seed)
@@ -65,14 +63,9 @@ def main() -> None:
     sampler, _ = load(resolve(args.sampler))
     discriminator, meta = load_discriminator(args.discriminator)
     split = read_split(args.samples)
-    ids = sorted(i for side in args.sides.split(",") for i in split.side(side))
-    rows = []
-    for object_id in ids:
-        if load_summary(args.samples / "objects" / object_id / "grasps").sampler != "se3dif":
-            continue
-        row = object_row(args.samples, object_id, sampler, discriminator, args.seed)
-        if row is not None:
-            rows.append(row | {"family": split.families.get(object_id, object_id)})
+    labelled = set(labelled_objects(args.samples, min_each=1))
+    ids = sorted(i for side in args.sides.split(",") for i in split.side(side) if i in labelled)
+    rows = [object_row(args.samples, i, sampler, discriminator, args.seed) | {"family": split.families.get(i, i)} for i in ids]
     families = sorted({r["family"] for r in rows})
     report = {"samples": str(args.samples), "discriminator": str(args.discriminator), "sampler": args.sampler,
               "sides": args.sides, "discriminator_training_objects": len(meta["training_objects"]),

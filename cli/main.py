@@ -80,6 +80,9 @@ def build(
                                       "analytic: antipodal candidates (labels, baselines, sampler training)."),
     grasp_checkpoint: Optional[str] = typer.Option(None, "--grasp-checkpoint", help="Sampler checkpoint for se3dif: a file, "
                                                    "or the shipped se3dif-compact (the default; models/README.md)."),
+    grasp_discriminator: Optional[str] = typer.Option(None, "--grasp-discriminator", help="Rank se3dif's oversampled "
+                                                      "grasps by this discriminator (sampler train-discriminator) "
+                                                      "instead of the energy."),
     grasp_candidates: int = typer.Option(2000, "--grasp-candidates", min=1, help="Collision-free grasp candidates per "
                                          "object (analytic), or grasps sampled per object (se3dif)."),
     num_references: int = typer.Option(10, "--num-references", min=1, help="References (G) kept per object."),
@@ -94,10 +97,12 @@ def build(
 
     if units not in ("auto", "m", "cm", "mm"):
         raise usage_error(f"--units {units!r}: expected auto, m, cm or mm")
-    if grasp_checkpoint is not None and grasp_sampler != "se3dif":
-        raise usage_error(f"--grasp-checkpoint is read by --grasp-sampler se3dif only, not {grasp_sampler}")
+    for flag, value in (("--grasp-checkpoint", grasp_checkpoint), ("--grasp-discriminator", grasp_discriminator)):
+        if value is not None and grasp_sampler != "se3dif":
+            raise usage_error(f"{flag} is read by --grasp-sampler se3dif only, not {grasp_sampler}")
     try:
-        params = default_params(grasp_sampler, grasp_candidates, grasp_checkpoint or DEFAULT, check=True)
+        params = default_params(grasp_sampler, grasp_candidates, grasp_checkpoint or DEFAULT, check=True,
+                                discriminator=grasp_discriminator)
         params["assets"].update(units=units, density=density)
         source = open_source(objects, ycb_mirror=ycb_mirror)
         params["references"].update(num_references=num_references)

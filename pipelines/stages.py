@@ -33,17 +33,25 @@ def _run_assets(ctx: StageContext) -> dict:
     }
 
 
-def grasp_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: str = DEFAULT, check: bool = False) -> dict:
+def grasp_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: str = DEFAULT, check: bool = False,
+                 discriminator: str | None = None) -> dict:
     """The grasps stage's parameters: the sampler, the grasps per object, the trial, and only
-    what the chosen sampler reads (the checkpoint for se3dif, the friction cone for analytic), so
-    that the cache key changes with nothing else. `check` loads the checkpoint first."""
+    what the chosen sampler reads (the checkpoint for se3dif and the discriminator ranking its
+    samples when one is given, the friction cone for analytic), so that the cache key changes
+    with nothing else. `check` loads the checkpoint and the discriminator first."""
     if sampler not in SAMPLERS:
         raise ConfigError(f"grasp sampler {sampler!r}: expected one of {', '.join(SAMPLERS)}")
     annotation = AnnotationParams(candidates=candidates).to_dict()
     if sampler == "analytic":
+        if discriminator is not None:
+            raise ConfigError("a grasp discriminator ranks the se3dif sampler's samples; the analytic annotator reads none")
         return {"sampler": "analytic", **annotation}
-    return {"sampler": "se3dif", "candidates": candidates, "trial": annotation["trial"],
-            "se3dif": checkpoint_params(checkpoint, check=check)}
+    se3dif = checkpoint_params(checkpoint, check=check)
+    if discriminator is not None:
+        from gomp_data.grasps.se3dif.discriminator import discriminator_params  # torch, only here
+
+        se3dif |= discriminator_params(discriminator, check=check)
+    return {"sampler": "se3dif", "candidates": candidates, "trial": annotation["trial"], "se3dif": se3dif}
 
 
 def _run_grasps(ctx: StageContext) -> dict:
@@ -81,8 +89,10 @@ STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS, REFERENCES, SHAR
 """Every stage in pipeline order."""
 
 
-def default_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: str = DEFAULT, check: bool = False) -> dict[str, dict]:
-    """Every stage's defaults, the grasps from `grasp_params(sampler, candidates, checkpoint, check)`:
-    by default the design card's build, grasps from the shipped SE(3)-diffusion checkpoint."""
-    return {"assets": AssetParams().to_dict(), "grasps": grasp_params(sampler, candidates, checkpoint, check),
+def default_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: str = DEFAULT, check: bool = False,
+                   discriminator: str | None = None) -> dict[str, dict]:
+    """Every stage's defaults, the grasps from `grasp_params(sampler, candidates, checkpoint, check,
+    discriminator)`: by default the design card's build, grasps from the shipped SE(3)-diffusion
+    checkpoint ranked by energy."""
+    return {"assets": AssetParams().to_dict(), "grasps": grasp_params(sampler, candidates, checkpoint, check, discriminator),
             "references": ReferenceParams().to_dict(), "shards": {}}

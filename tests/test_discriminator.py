@@ -161,3 +161,27 @@ def test_cli_says_what_a_build_without_failures_lacks_and_rejects_a_bad_checkpoi
     run = cli("sampler", "eval", "--checkpoint", str(CHECKPOINT), "--objects", "primitives", "--only", "soda_can",
               "--out", str(tmp_path / "b"), "--discriminator", str(tmp_path / "bad.pt"))
     assert run.returncode == 2 and "not a discriminator checkpoint" in " ".join(run.stderr.split()), run.stdout + run.stderr
+
+
+def test_a_build_ranks_its_samples_by_a_discriminator_it_names(labelled, tmp_path):
+    import json
+
+    from gomp_data.files import sha256_file
+
+    config = DiscriminatorConfig(crop_points=32, widths=(16, 16), head=(16,))
+    sets = [examples(i, *labelled[i], config, seed=0) for i in OBJECTS]
+    disc = tmp_path / "d.pt"
+    fit(sets[:2], sets[2:], disc, replace(QUICK, steps=20, validate_every=20), config)
+    out = tmp_path / "build"
+    built = cli("build", "--objects", "primitives", "--only", "small_cube", "--stages", "grasps", "--out", str(out),
+                "--grasp-candidates", "16", "--grasp-discriminator", str(disc), "--workers", "1")
+    assert built.returncode == 0, built.stdout + built.stderr
+    record = json.loads((out / "objects" / "small_cube" / "stage-grasps.json").read_text())
+    assert record["params"]["se3dif"]["discriminator_sha256"] == sha256_file(disc)
+    assert record["summary"]["candidates"] == 16
+    for flags, message in (((str(CHECKPOINT),), "not a discriminator checkpoint"),
+                           ((str(disc), "--grasp-sampler", "analytic"), "se3dif only")):
+        refused = cli("build", "--objects", "primitives", "--only", "small_cube", "--stages", "grasps",
+                      "--out", str(tmp_path / "refused"), "--grasp-discriminator", *flags)
+        assert refused.returncode == 2 and message in " ".join(refused.stderr.split()), refused.stdout + refused.stderr
+        assert not (tmp_path / "refused" / "objects").exists()

@@ -222,6 +222,17 @@ def load_discriminator(path: Path) -> tuple[GraspDiscriminator, dict]:
     return net.eval(), data
 
 
+def discriminator_params(path: str | Path, check: bool = True) -> dict:
+    """The grasps stage's parameters naming a discriminator: its absolute path and sha256 (part of
+    the cache key). With `check`, ConfigError naming the file when it is not a discriminator."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"grasp discriminator {path}: no such file")
+    if check:
+        load_discriminator(path)
+    return {"discriminator": str(path.resolve()), "discriminator_sha256": sha256_file(path)}
+
+
 def train_discriminator(build: Path, out: Path, training: DiscriminatorTraining = DiscriminatorTraining(),
                         config: DiscriminatorConfig = DiscriminatorConfig(), resume: bool = False,
                         progress: Callable[[int, float, float | None], None] | None = None) -> dict:

@@ -19,6 +19,7 @@ from gomp_data.grasps.artifacts import summarise, write_grasps
 from gomp_data.grasps.labels import check_grasps
 from gomp_data.grasps.se3dif.checkpoints import resolve
 from gomp_data.grasps.se3dif.data import surface_cloud
+from gomp_data.grasps.se3dif.discriminator import load_discriminator
 from gomp_data.grasps.se3dif.sample import sample_grasps
 from gomp_data.grasps.se3dif.train import load
 from gomp_data.sim.objects import SimObject
@@ -33,6 +34,9 @@ class SynthesisParams:
     """Part of the stage's cache key: another checkpoint reruns the stage."""
     samples: int = 2000
     trial: TrialParams = field(default_factory=TrialParams)
+    discriminator: str | None = None
+    """A discriminator file ranking the oversampled grasps instead of the energy (`sample`)."""
+    discriminator_sha256: str | None = None
 
     @classmethod
     def from_dict(cls, d: dict) -> "SynthesisParams":
@@ -47,7 +51,13 @@ def synthesize(assets: Path, out_dir: Path, params: SynthesisParams, seed: int =
     if sha256_file(path) != params.checkpoint_sha256:
         raise ConfigError(f"{path} is no longer the checkpoint this build names (sha256 {params.checkpoint_sha256[:12]}…)")
     net, _ = load(path)
-    T = sample_grasps(net, surface_cloud(obj.mesh, np.random.default_rng(seed)), params.samples, seed)
+    ranker = None
+    if params.discriminator is not None:
+        if sha256_file(params.discriminator) != params.discriminator_sha256:
+            raise ConfigError(f"{params.discriminator} is no longer the discriminator this build names "
+                              f"(sha256 {params.discriminator_sha256[:12]}…)")
+        ranker, _ = load_discriminator(Path(params.discriminator))
+    T = sample_grasps(net, surface_cloud(obj.mesh, np.random.default_rng(seed)), params.samples, seed, discriminator=ranker)
     labels = check_grasps(obj.xml, obj.collider, T, params.trial)
     arrays = {"T_obj_grasp": T, **labels, "width": labels["final_opening"], "contacts": np.full((len(T), 2, 3), np.nan)}
     summary = summarise(obj.object_id, "se3dif", arrays, params.trial.duration, checkpoint_sha256=params.checkpoint_sha256)
