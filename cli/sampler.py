@@ -27,6 +27,23 @@ def _load(checkpoint: str):
         raise usage_error(f"--checkpoint {e}")
 
 
+def _with_progress(steps: int, validated: str, run):
+    """run(report) under a progress bar of `steps` training steps; a GompDataError is a usage error."""
+    from gomp_data.errors import GompDataError
+
+    with progress() as bar:
+        task = bar.add_task("loading objects", total=steps)
+
+        def report(step: int, loss: float, validation: float | None) -> None:
+            text = f"step loss {loss:.3f}" + (f", {validated} {validation:.3f}" if validation is not None else "")
+            bar.update(task, completed=step, description=text)
+
+        try:
+            return run(report)
+        except GompDataError as e:
+            raise usage_error(str(e))
+
+
 @sampler_app.command("train")
 def train(
     grasps: Path = typer.Option(..., "--grasps", help="A build folder with the grasps stage done (its labels are the data)."),
@@ -40,24 +57,14 @@ def train(
     validation split (the build's split.json)."""
     from dataclasses import replace
 
-    from gomp_data.errors import GompDataError
     from gomp_data.grasps.se3dif.model import CONFIGS
     from gomp_data.grasps.se3dif.train import TrainConfig, train as run
 
     if config not in CONFIGS:
         raise usage_error(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
     settings = replace(TrainConfig(), steps=steps, seed=seed)
-    with progress() as bar:
-        task = bar.add_task("loading objects", total=steps)
-
-        def report(step: int, loss: float, validation: float | None) -> None:
-            text = f"step loss {loss:.3f}" + (f", held-out {validation:.3f}" if validation is not None else "")
-            bar.update(task, completed=step, description=text)
-
-        try:
-            history = run(grasps, out, settings, CONFIGS[config], resume=resume, progress=report)
-        except GompDataError as e:
-            raise usage_error(str(e))
+    history = _with_progress(steps, "held-out", lambda report: run(grasps, out, settings, CONFIGS[config], resume=resume,
+                                                                  progress=report))
     console.print(f"held-out loss {history['validation'][0]:.3f} → {history['validation'][-1]:.3f} after "
                   f"{history['step'][-1]} steps ({history['seconds'][-1]:.0f} s): {out}, {out.with_suffix('.png')}")
 
@@ -85,20 +92,10 @@ def train_discriminator(
     validating its ranking (AUC) on the validation split."""
     from dataclasses import replace
 
-    from gomp_data.errors import GompDataError
     from gomp_data.grasps.se3dif.discriminator import DiscriminatorTraining, train_discriminator as run
 
-    with progress() as bar:
-        task = bar.add_task("loading objects", total=steps)
-
-        def report(step: int, loss: float, validation: float | None) -> None:
-            text = f"step loss {loss:.3f}" + (f", held-out AUC {validation:.3f}" if validation is not None else "")
-            bar.update(task, completed=step, description=text)
-
-        try:
-            history = run(samples, out, replace(DiscriminatorTraining(), steps=steps, seed=seed), resume=resume, progress=report)
-        except GompDataError as e:
-            raise usage_error(str(e))
+    settings = replace(DiscriminatorTraining(), steps=steps, seed=seed)
+    history = _with_progress(steps, "held-out AUC", lambda report: run(samples, out, settings, resume=resume, progress=report))
     console.print(f"held-out AUC {history['validation_auc'][0]:.3f} → {history['validation_auc'][-1]:.3f} (best "
                   f"{max(history['validation_auc']):.3f}) after {history['step'][-1]} steps: {out}, {out.with_suffix('.png')}")
 

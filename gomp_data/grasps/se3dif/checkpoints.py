@@ -5,6 +5,7 @@ wherever the project is installed."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 from importlib.resources import files
 from pathlib import Path
@@ -45,3 +46,20 @@ def checkpoint_params(checkpoint: str | Path = DEFAULT, check: bool = True) -> d
     digest = sha256_file(path) if str(checkpoint) not in SHIPPED else _shipped_sha256(str(checkpoint))
     name = next((n for n in SHIPPED if _shipped_sha256(n) == digest), str(path.resolve()))
     return {"checkpoint": name, "checkpoint_sha256": digest}
+
+
+def load_checkpoint(path: str | Path, make: Callable, what: str) -> tuple:
+    """(network, contents) of a checkpoint holding `model` (its configuration, which `make` turns
+    into the network) and `state_dict`; ConfigError naming the file and `what` it should be when
+    it is not one."""
+    import pickle
+
+    import torch  # only when a checkpoint is read
+
+    try:
+        data = torch.load(path, weights_only=True)
+        net = make(data["model"])
+        net.load_state_dict(data["state_dict"])
+    except (OSError, EOFError, RuntimeError, ValueError, KeyError, TypeError, pickle.UnpicklingError) as e:
+        raise ConfigError(f"{path}: not a {what} checkpoint ({e})") from e
+    return net.eval(), data

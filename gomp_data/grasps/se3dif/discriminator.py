@@ -18,7 +18,6 @@ half turn about the approach axis (the same grasp: the fingers are alike) augmen
 from __future__ import annotations
 
 import copy
-import pickle
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -33,6 +32,7 @@ from torch import nn
 from gomp_data.errors import ConfigError
 from gomp_data.files import sha256_file
 from gomp_data.grasps.artifacts import load_grasps, load_summary
+from gomp_data.grasps.se3dif.checkpoints import load_checkpoint
 from gomp_data.grasps.se3dif.data import surface_cloud
 from gomp_data.grasps.se3dif.train import object_rng
 from gomp_data.gripper import FINGER_SIZE, FINGER_Z, HAND_SIZE, HAND_Z, MAX_OPENING, TCP_Z
@@ -213,13 +213,7 @@ def validation_auc(net: GraspDiscriminator, objects: list[Examples]) -> float:
 
 def load_discriminator(path: Path) -> tuple[GraspDiscriminator, dict]:
     """The trained discriminator and its checkpoint's contents; ConfigError when it is not one."""
-    try:
-        data = torch.load(path, weights_only=True)
-        net = GraspDiscriminator(DiscriminatorConfig.from_dict(data["model"]))
-        net.load_state_dict(data["state_dict"])
-    except (OSError, EOFError, RuntimeError, ValueError, KeyError, TypeError, pickle.UnpicklingError) as e:
-        raise ConfigError(f"{path}: not a discriminator checkpoint ({e})") from e
-    return net.eval(), data
+    return load_checkpoint(path, lambda model: GraspDiscriminator(DiscriminatorConfig.from_dict(model)), "discriminator")
 
 
 def discriminator_params(path: str | Path, check: bool = True) -> dict:

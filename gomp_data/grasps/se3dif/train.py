@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import copy
 import math
-import pickle
 import time
 import zlib
 from collections.abc import Callable
@@ -31,6 +30,7 @@ import numpy as np
 import torch
 
 from gomp_data.errors import ConfigError
+from gomp_data.grasps.se3dif.checkpoints import load_checkpoint
 from gomp_data.grasps.se3dif.data import ObjectData, annotated_objects, load_object, normalised_cloud
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations
 from gomp_data.grasps.se3dif.model import CONFIGS, GraspDiffusionField, SamplerConfig
@@ -133,13 +133,7 @@ def update_average(average: GraspDiffusionField, net: GraspDiffusionField, step:
 
 def load(checkpoint: Path) -> tuple[GraspDiffusionField, dict]:
     """The trained network and the checkpoint's contents; ConfigError when it is not one."""
-    try:
-        data = torch.load(checkpoint, weights_only=True)
-        net = GraspDiffusionField(SamplerConfig.from_dict(data["model"]))
-        net.load_state_dict(data["state_dict"])
-    except (OSError, EOFError, RuntimeError, ValueError, KeyError, TypeError, pickle.UnpicklingError) as e:
-        raise ConfigError(f"{checkpoint}: not a sampler checkpoint ({e})") from e
-    return net.eval(), data
+    return load_checkpoint(checkpoint, lambda model: GraspDiffusionField(SamplerConfig.from_dict(model)), "sampler")
 
 
 def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: SamplerConfig = CONFIGS["compact"],
