@@ -8,9 +8,12 @@ the object's identity, which is what should carry over to new shapes. A PointNet
 features, max-pooled over the points in the crop (points outside it are masked to zero; an empty
 crop gives a zero vector and the crop's fill as its only evidence), then an MLP to a logit.
 
-Training examples are the collision-free samples of a build whose grasps came from the sampler
-(`--grasp-sampler se3dif`), labelled by the annotator's trial; the ranking it serves comes after
-the cloud collision check (`sample._ranked`), so colliding grasps are not its task. Objects and
+Training examples are the samples of a build whose grasps came from the sampler (`--grasp-sampler
+se3dif`), labelled by the annotator (FCL against the hulls, then the trial). The ranking it
+serves comes after the cloud collision check (`sample._ranked`), so its examples are the samples
+that check passes, a hull collision it misses counting as a failure. They should be the
+sampler's raw draws, what the ranking sees: a build's samples are what the energy kept, and a
+discriminator trained on those alone never saw the draws the energy turns away (BENCHMARKS.md). Objects and
 sides come from the build's split; batches take successes and failures in equal numbers; a
 half turn about the approach axis (the same grasp: the fingers are alike) augments them.
 """
@@ -150,14 +153,13 @@ class Examples:
 
 def labelled_objects(build: Path, min_each: int) -> list[str]:
     """Objects whose grasps the sampler proposed and the annotator labelled, with at least
-    `min_each` collision-free successes and as many failures."""
+    `min_each` successes and as many failures."""
     ids = []
     for folder in sorted(Path(build).glob("objects/*/grasps")):
         if load_summary(folder).sampler != "se3dif":
             continue
-        labels = load_grasps(folder)
-        free = ~labels["collision"]
-        if labels["success"][free].sum() >= min_each and (~labels["success"][free]).sum() >= min_each:
+        success = load_grasps(folder)["success"]
+        if success.sum() >= min_each and (~success).sum() >= min_each:
             ids.append(folder.parent.name)
     return ids
 
@@ -170,16 +172,20 @@ def examples(object_id: str, cloud: np.ndarray, grasps: np.ndarray, success: np.
 
 
 def object_examples(build: Path, object_id: str, config: DiscriminatorConfig, training: DiscriminatorTraining) -> tuple[Examples, dict]:
-    """The object's collision-free samples (`examples_per_object`, up to half failures), cropped
-    from a surface cloud drawn as the sampler draws one; and the hashes of what was read."""
+    """The object's samples that the ranking sees (clear of the cloud, from a surface cloud drawn
+    as the sampler draws one; a hull collision the cloud misses is a failure), up to
+    `examples_per_object` of them with up to half failures, cropped; and the hashes of what was read."""
+    from gomp_data.grasps.se3dif.sample import hand_holds_points  # sample ranks with this module
+
     folder = Path(build) / "objects" / object_id
     mesh = trimesh.load(folder / "assets" / "mesh.obj", force="mesh", process=False)
     labels = load_grasps(folder / "grasps")
     rng = object_rng(training.seed, object_id)
-    shuffled = rng.permutation(np.flatnonzero(~labels["collision"]))
+    cloud = surface_cloud(mesh, rng)
+    clear = np.flatnonzero(~hand_holds_points(labels["T_obj_grasp"], cloud[:, :3]))
+    shuffled = rng.permutation(clear)
     failures = shuffled[~labels["success"][shuffled]][: training.examples_per_object // 2]
     order = np.concatenate([failures, shuffled[labels["success"][shuffled]][: training.examples_per_object - len(failures)]])
-    cloud = surface_cloud(mesh, rng)
     hashes = {f"{n}.npy": sha256_file(folder / "grasps" / f"{n}.npy") for n in ("T_obj_grasp", "collision", "success")}
     return examples(object_id, cloud, labels["T_obj_grasp"][order], labels["success"][order], config, training.seed), hashes
 
@@ -234,12 +240,13 @@ def train_discriminator(build: Path, out: Path, training: DiscriminatorTraining 
     split (`fit`); the checkpoint records the build, split, sampler checkpoints and data hashes."""
     ids = labelled_objects(build, training.min_each)
     split = read_split(build)
-    sides = {s: [i for i in split.side(s) if i in ids] for s in ("training", "validation")}
+    loaded = {i: object_examples(build, i, config, training) for i in split.side("training") + split.side("validation") if i in ids}
+    loaded = {i: v for i, v in loaded.items() if v[0].success.any() and not v[0].success.all()}  # both, clear of the cloud
+    sides = {s: [i for i in split.side(s) if i in loaded] for s in ("training", "validation")}
     if not sides["training"] or not sides["validation"]:
         raise ConfigError(f"{build}: {len(sides['training'])} training and {len(sides['validation'])} validation objects whose "
-                          f"sampler samples have ≥ {training.min_each} successes and failures; need one or more of each "
-                          "(build with --grasp-sampler se3dif)")
-    loaded = {i: object_examples(build, i, config, training) for i in sides["training"] + sides["validation"]}
+                          f"sampler samples have ≥ {training.min_each} successes and failures (and both clear of the cloud); "
+                          "need one or more of each (build with --grasp-sampler se3dif)")
     checkpoints = {load_summary(Path(build) / "objects" / i / "grasps").checkpoint_sha256 for i in loaded}
     meta = {"build": str(Path(build).resolve()), "split": split.to_dict(), "sampler_checkpoints": sorted(checkpoints),
             "data": {i: h for i, (_, h) in loaded.items()}}
