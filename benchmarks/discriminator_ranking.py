@@ -4,7 +4,8 @@
         --discriminator /tmp/s20/disc-shipped.pt [--sampler se3dif-compact] [--sides validation,test] [--json FILE]
 
 For each object of the build's chosen split sides (held-out families by default) whose
-sampler samples include collision-free successes and failures: the AUC of each ranking (the chance that a
+sampler samples include successes and failures (an object whose collision-free samples have one
+label only has no AUC, left out of the means): the AUC of each ranking (the chance that a
 success is ranked above a failure) and the success rate of the quarter each ranks first, beside
 the rate of all of them. A build's stored samples are what the sampler kept (clear of the cloud,
 lowest energy, of four drawn for each), so both rankings are compared on the same kept set. No
@@ -48,7 +49,7 @@ def object_row(build: Path, object_id: str, sampler, discriminator, seed: int) -
 
 def means(rows: list[dict]) -> dict:
     keys = [k for k in rows[0] if k not in ("object_id", "samples", "family")]
-    return {"objects": len(rows), **{k: round(float(np.mean([r[k] for r in rows])), 3) for k in keys}}
+    return {"objects": len(rows), **{k: round(float(np.nanmean([r[k] for r in rows])), 3) for k in keys}}  # NaN: one label only
 
 
 def main() -> None:

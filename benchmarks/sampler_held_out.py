@@ -40,12 +40,13 @@ def main() -> None:
     args = parser.parse_args()
     split = json.loads(args.split.read_text())
     side = {i: s for s in ("training", "validation", "test") for i in split[s]}
+    families_of = split.get("families", {})  # older split files have none
     out: dict = {"min_analytic_successes": args.min_successes, "reports": {}}
     for item in args.report:
         name, path = item.split("=", 1)
         report = json.loads(Path(path).read_text())
         kept = [r for r in report["objects"] if analytic_successes(r) >= args.min_successes]
-        families = sorted({split["families"].get(r["object_id"], r["object_id"]) for r in kept})
+        families = sorted({families_of.get(r["object_id"], r["object_id"]) for r in kept})
         out["reports"][name] = {
             "file": path, "checkpoint": report["checkpoint"], "discriminator": report.get("discriminator"),
             "grasps_per_second": round(report["grasps_per_second"], 1),
@@ -53,7 +54,7 @@ def main() -> None:
             "overall": means(kept),
             "sides": {s: means([r for r in kept if side.get(r["object_id"]) == s]) for s in ("validation", "test")
                       if any(side.get(r["object_id"]) == s for r in kept)},
-            "families": {f: means([r for r in kept if split["families"].get(r["object_id"], r["object_id"]) == f]) for f in families},
+            "families": {f: means([r for r in kept if families_of.get(r["object_id"], r["object_id"]) == f]) for f in families},
         }
     text = json.dumps(out, indent=2)
     if args.json:

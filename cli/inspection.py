@@ -104,9 +104,10 @@ def _compare(sets, out: str, other: str) -> dict:
                     if e["status"] == "ok" and theirs.manifest["objects"].get(i, {}).get("status") == "ok")
     if not common:
         raise usage_error(f"--against {other}: no object is built in both")
-    first = sets.manifest["objects"][common[0]]["grasp_sampler"]
-    if theirs.manifest["objects"][common[0]]["grasp_sampler"] == first:
-        raise usage_error(f"--against {other}: both builds' grasps come from {first}; compare a build of the other source")
+    source = lambda m, i: m["objects"][i]["grasp_sampler"]  # noqa: E731
+    common = [i for i in common if source(sets.manifest, i) != source(theirs.manifest, i)]
+    if not common:
+        raise usage_error(f"--against {other}: both builds' grasps come from one source; compare a build of the other source")
     rows = [compare_object(i, (sets.record(i), stage_seconds(out, i)), (theirs.record(i), stage_seconds(other, i)))
             for i in common]
     return {"builds": [out, other], "objects": rows, "median": medians(rows)}
@@ -144,7 +145,7 @@ def inspect(
     render: Optional[Path] = typer.Option(None, "--render", help="Write one PNG per object and summary.png here."),
     against: Optional[str] = typer.Option(None, "--against", help="Another build of the same objects with the other grasp "
                                           "source: per object, each source's successful grasps per second and its "
-                                          "coverage of the other's successes."),
+                                          "coverage of the other's successes (instead of the overview, --object or --render)."),
 ) -> None:
     """What a build holds: objects, references, grasps, success rates and failures."""
     sets = open_sets(out)

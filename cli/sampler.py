@@ -159,12 +159,16 @@ def evaluate(
 
     net, meta = _load(checkpoint)
     ranker = _load_discriminator(discriminator) if discriminator is not None else None
+    if ranker is not None and net.config.oversample < 2:
+        raise usage_error(f"--discriminator: {checkpoint} draws one sample per grasp (oversample 1); there is nothing to rank")
     test = meta.get("split", {}).get("test", [])  # a checkpoint trained on a build's split knows its test side
     splits = {"validation": meta["validation_objects"], "training": meta["training_objects"], "test": test,
               "held-out": meta["validation_objects"] + test, "all": meta["training_objects"] + meta["validation_objects"] + test}
     if not only and split not in splits:
         raise usage_error(f"--split {split!r}: expected one of {', '.join(splits)}")
     ids = [i.strip() for i in only.split(",") if i.strip()] if only else sorted(splits[split])
+    if not ids:
+        raise usage_error(f"--split {split}: {checkpoint} records no such objects")
     try:
         source = open_source(objects, ycb_mirror=ycb_mirror)
         params = default_params("analytic")  # the labels the sampler is measured against

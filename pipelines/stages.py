@@ -6,7 +6,7 @@ from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.errors import ConfigError
 from gomp_data.grasps.annotate import AnnotationParams, annotate
 from gomp_data.grasps.artifacts import SAMPLERS
-from gomp_data.grasps.se3dif.checkpoints import DEFAULT, checkpoint_params
+from gomp_data.grasps.se3dif.checkpoints import DEFAULT, checkpoint_params, resolve
 from gomp_data.references.build import ReferenceParams, build_references
 from gomp_data.shards.reader import table_records
 from gomp_data.shards.row import object_row, write_row
@@ -51,6 +51,12 @@ def grasp_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: st
         from gomp_data.grasps.se3dif.discriminator import discriminator_params  # torch, only here
 
         se3dif |= discriminator_params(discriminator, check=check)
+        if check:
+            from gomp_data.grasps.se3dif.train import load
+
+            if load(resolve(checkpoint))[0].config.oversample < 2:
+                raise ConfigError(f"grasp checkpoint {checkpoint} draws one sample per grasp (oversample 1): "
+                                  "there is nothing for a discriminator to rank")
     return {"sampler": "se3dif", "candidates": candidates, "trial": annotation["trial"], "se3dif": se3dif}
 
 

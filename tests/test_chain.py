@@ -105,7 +105,7 @@ def test_inspect_compares_the_two_grasp_sources_on_the_objects_built_with_both(b
         assert 0.0 < row[key] <= 1.0, key
     assert report["median"]["se3dif"]["successes"] == row["se3dif"]["successes"]
     same = cli("inspect", built, "--against", built, env=os.environ | {"COLUMNS": "1000"})
-    assert same.returncode == 2 and "both builds' grasps come from se3dif" in same.stderr, same.stdout + same.stderr
+    assert same.returncode == 2 and "both builds' grasps come from one source" in same.stderr, same.stdout + same.stderr
 
 
 @pytest.mark.parametrize("kind", ["missing", "truncated", "random bytes", "another torch file"])

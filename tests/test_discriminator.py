@@ -179,8 +179,33 @@ def test_a_build_ranks_its_samples_by_a_discriminator_it_names(labelled, tmp_pat
     record = json.loads((out / "objects" / "small_cube" / "stage-grasps.json").read_text())
     assert record["params"]["se3dif"]["discriminator_sha256"] == sha256_file(disc)
     assert record["summary"]["candidates"] == 16
+    # The stage's samples are the discriminator's choice: drawn again with the stage's seed, the
+    # discriminator keeps the same set, the energy another.
+    from gomp_data.grasps.se3dif.data import surface_cloud
+    from gomp_data.grasps.se3dif.sample import sample_grasps
+    from gomp_data.grasps.se3dif.train import load
+    from gomp_data.sim import SimObject
+
+    sampler, _ = load(CHECKPOINT)
+    ranker, _ = load_discriminator(disc)
+    cloud = surface_cloud(SimObject(out / "objects" / "small_cube" / "assets").mesh, np.random.default_rng(record["seed"]))
+    stored = np.load(out / "objects" / "small_cube" / "grasps" / "T_obj_grasp.npy")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the stage's worker samples
+    try:
+        again = sample_grasps(sampler, cloud, 16, record["seed"], discriminator=ranker)
+        by_energy = sample_grasps(sampler, cloud, 16, record["seed"])
+    finally:
+        torch.set_num_threads(threads)
+    np.testing.assert_allclose(stored, again, atol=1e-5)
+    assert not np.allclose(stored, by_energy, atol=1e-3)
+    one_draw = tmp_path / "one-draw.pt"
+    state = torch.load(CHECKPOINT, weights_only=True)
+    state["model"]["oversample"] = 1
+    torch.save(state, one_draw)
     for flags, message in (((str(CHECKPOINT),), "not a discriminator checkpoint"),
-                           ((str(disc), "--grasp-sampler", "analytic"), "se3dif only")):
+                           ((str(disc), "--grasp-sampler", "analytic"), "se3dif only"),
+                           ((str(disc), "--grasp-checkpoint", str(one_draw)), "nothing for a discriminator to rank")):
         refused = cli("build", "--objects", "primitives", "--only", "small_cube", "--stages", "grasps",
                       "--out", str(tmp_path / "refused"), "--grasp-discriminator", *flags)
         assert refused.returncode == 2 and message in " ".join(refused.stderr.split()), refused.stdout + refused.stderr

@@ -13,7 +13,8 @@ se3dif`), labelled by the annotator (FCL against the hulls, then the trial). The
 serves comes after the cloud collision check (`sample._ranked`), so its examples are the samples
 that check passes, a hull collision it misses counting as a failure. They should be the
 sampler's raw draws, what the ranking sees: a build's samples are what the energy kept, and a
-discriminator trained on those alone never saw the draws the energy turns away (BENCHMARKS.md). Objects and
+discriminator trained on those alone never saw the draws the energy turns away. A build from a
+copy of the sampler checkpoint with `oversample` 1 keeps every draw (runs/sampler-family/). Objects and
 sides come from the build's split; batches take successes and failures in equal numbers; a
 half turn about the approach axis (the same grasp: the fingers are alike) augments them.
 """
@@ -21,6 +22,7 @@ half turn about the approach axis (the same grasp: the fingers are alike) augmen
 from __future__ import annotations
 
 import copy
+import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -72,7 +74,7 @@ class DiscriminatorTraining:
     """Labelled samples kept per object, cropped once: up to half of them failures (the rarer
     label), successes for the rest."""
     min_each: int = 5
-    """Objects with fewer collision-free successes or failures are left out."""
+    """Objects with fewer successes or failures (a collision counting as one) are left out."""
     learning_rate: float = 1e-3
     validate_every: int = 250
     seed: int = 0
@@ -186,7 +188,8 @@ def object_examples(build: Path, object_id: str, config: DiscriminatorConfig, tr
     shuffled = rng.permutation(clear)
     failures = shuffled[~labels["success"][shuffled]][: training.examples_per_object // 2]
     order = np.concatenate([failures, shuffled[labels["success"][shuffled]][: training.examples_per_object - len(failures)]])
-    hashes = {f"{n}.npy": sha256_file(folder / "grasps" / f"{n}.npy") for n in ("T_obj_grasp", "collision", "success")}
+    hashes = {"mesh_sha256": json.loads((folder / "assets" / "meta.json").read_text())["mesh_sha256"],
+              **{f"{n}.npy": sha256_file(folder / "grasps" / f"{n}.npy") for n in ("T_obj_grasp", "collision", "success")}}
     return examples(object_id, cloud, labels["T_obj_grasp"][order], labels["success"][order], config, training.seed), hashes
 
 
@@ -273,7 +276,8 @@ def fit(train_set: list[Examples], validation_set: list[Examples], out: Path, tr
     start, best, best_state = 0, -1.0, copy.deepcopy(net.state_dict())
     if resume and Path(out).is_file():
         state = torch.load(out, weights_only=True)
-        if {k: state.get(k) for k in meta if k != "train"} != {k: v for k, v in meta.items() if k != "train"}:
+        same = lambda m: {k: ({**v, "steps": None} if k == "train" else v) for k, v in m.items()}  # noqa: E731
+        if same({k: state.get(k) for k in meta}) != same(meta):
             raise ConfigError(f"{out}: trained on other data or another configuration; cannot resume from it")
         net.load_state_dict(state["trained_state_dict"])
         optimiser.load_state_dict(state["optimiser"])

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from gomp_data.errors import ConfigError
 from gomp_data.grasps.se3dif.data import normalised_cloud
 from gomp_data.grasps.se3dif.discriminator import GraspDiscriminator, scores
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations
@@ -41,6 +42,8 @@ def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int
     of the cloud first, then by energy at σ_min or by `discriminator`'s score (see the module
     docstring), for k times the cost."""
     k = net.config.oversample
+    if discriminator is not None and k < 2:
+        raise ConfigError("a discriminator ranks oversampled grasps, and this sampler draws one per grasp (oversample 1)")
     shape, centre = encoded(net, cloud, seed)
     drawn = _langevin(net, shape, centre, k * n, seed, batch)
     return _ranked(net, shape, centre, cloud, drawn, n, discriminator, seed) if k > 1 else drawn
