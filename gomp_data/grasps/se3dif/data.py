@@ -70,7 +70,12 @@ def load_object(build: Path, object_id: str, rng: np.random.Generator) -> Object
     near = cloud[rng.integers(len(cloud), size=SDF_NEAR), :3] + rng.normal(0.0, 0.01, (SDF_NEAR, 3))
     low, high = mesh.bounds[0] - 0.03, mesh.bounds[1] + 0.03
     points = np.concatenate([near, rng.uniform(low, high, (SDF_FAR, 3))])
+    return ObjectData(object_id, cloud, labels["T_obj_grasp"][good], points, signed_distance(mesh, points), label_hashes(folder))
+
+
+def label_hashes(folder: Path) -> dict[str, str]:
+    """What an object's training data is read from, by sha256: its mesh and its grasp labels (a
+    trained model records them, and a resumed run must find them unchanged)."""
     meta = json.loads((folder / "assets" / "meta.json").read_text())
-    hashes = {"mesh_sha256": meta["mesh_sha256"], **{f"{n}.npy": sha256_file(folder / "grasps" / f"{n}.npy")
-                                                     for n in ("T_obj_grasp", "collision", "success")}}
-    return ObjectData(object_id, cloud, labels["T_obj_grasp"][good], points, signed_distance(mesh, points), hashes)
+    return {"mesh_sha256": meta["mesh_sha256"], **{f"{n}.npy": sha256_file(folder / "grasps" / f"{n}.npy")
+                                                   for n in ("T_obj_grasp", "collision", "success")}}

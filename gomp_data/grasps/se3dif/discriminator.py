@@ -22,7 +22,6 @@ half turn about the approach axis (the same grasp: the fingers are alike) augmen
 from __future__ import annotations
 
 import copy
-import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -38,7 +37,7 @@ from gomp_data.errors import ConfigError
 from gomp_data.files import sha256_file
 from gomp_data.grasps.artifacts import load_grasps, load_summary
 from gomp_data.grasps.se3dif.checkpoints import load_checkpoint
-from gomp_data.grasps.se3dif.data import surface_cloud
+from gomp_data.grasps.se3dif.data import label_hashes, surface_cloud
 from gomp_data.grasps.se3dif.train import object_rng
 from gomp_data.gripper import FINGER_SIZE, FINGER_Z, HAND_SIZE, HAND_Z, MAX_OPENING, TCP_Z
 from gomp_data.plots import plot_losses
@@ -126,11 +125,12 @@ def crops(cloud: np.ndarray, grasps: np.ndarray, k: int, generator: torch.Genera
 
 
 @torch.no_grad()
-def scores(net: GraspDiscriminator, cloud: np.ndarray, grasps: np.ndarray, seed: int = 0) -> np.ndarray:
-    """(G,) logits of success for grasps (object frame) on an object given by its oriented cloud."""
+def scores(net: GraspDiscriminator, cloud: np.ndarray, grasps: np.ndarray, seed: int = 0, chunk: int = 1024) -> np.ndarray:
+    """(G,) logits of success for grasps (object frame) on an object given by its oriented cloud,
+    `chunk` grasps at a time (the widest layer holds chunk × crop_points × 128 floats: 64 MB)."""
     generator = torch.Generator().manual_seed(seed)
     c, m = crops(cloud, grasps, net.config.crop_points, generator)
-    return net(c, m).numpy() if len(c) else np.zeros(0)
+    return np.concatenate([net(c[i:i + chunk], m[i:i + chunk]).numpy() for i in range(0, len(c), chunk)] or [np.zeros(0)])
 
 
 def auc(logits: np.ndarray, labels: np.ndarray) -> float:
@@ -188,9 +188,8 @@ def object_examples(build: Path, object_id: str, config: DiscriminatorConfig, tr
     shuffled = rng.permutation(clear)
     failures = shuffled[~labels["success"][shuffled]][: training.examples_per_object // 2]
     order = np.concatenate([failures, shuffled[labels["success"][shuffled]][: training.examples_per_object - len(failures)]])
-    hashes = {"mesh_sha256": json.loads((folder / "assets" / "meta.json").read_text())["mesh_sha256"],
-              **{f"{n}.npy": sha256_file(folder / "grasps" / f"{n}.npy") for n in ("T_obj_grasp", "collision", "success")}}
-    return examples(object_id, cloud, labels["T_obj_grasp"][order], labels["success"][order], config, training.seed), hashes
+    ex = examples(object_id, cloud, labels["T_obj_grasp"][order], labels["success"][order], config, training.seed)
+    return ex, label_hashes(folder)
 
 
 HALF_TURN = torch.tensor([-1.0, -1.0, 1.0, -1.0, -1.0, 1.0])
