@@ -26,26 +26,34 @@ from scipy.spatial.transform import Rotation
 
 from gomp.envs import GompEnv
 from gomp.runners.teacher import TURNED
+from gomp_data.gripper import FINGER_Z, TCP_Z
 
 APPROACH, PUSH, LIFT = 0, 1, 2
 HALF_TURNS = (Rotation.identity(), Rotation.from_euler("z", np.pi))
 CLEAR = 0.06
 """Height of the hand's fingertips above the object's top while it travels (m)."""
-TIP_BELOW_TCP = 0.0088
-"""The closed fingertips below the TCP (gripper.FINGER_Z's tip − TCP_Z)."""
+TIP_BELOW_TCP = FINGER_Z[1] - TCP_Z
+"""The closed fingertips beyond the TCP along the approach (m)."""
 TIP_HEIGHT = 0.02
 """The highest the fingertips push (m): low, since a reference pose stands a book or a box on
-its narrow face, which a push above a centimetre or two tips over."""
+its narrow face, which a push 2–4 cm up tips over rather than slides (BENCHMARKS.md, check S)."""
 STANDOFF = 0.05
-"""How far from the object's side the hand goes down (m): clear of the palm, 3.2 cm from the TCP."""
+"""How far from the object's side the TCP goes down (m): the palm reaches 3.15 cm from the TCP
+along the push (half its thickness), leaving about 2 cm."""
 PUSH_STEP = 0.01
 """How far the hand pushes in a control period (m): slowly, 0.1 m/s."""
 LEVER = 0.35
-"""Where along the long axis the hand pushes, as a share of the object's length from its centre."""
+"""Where along the long axis the hand pushes, as a share of the object's half-length from its centre."""
+MAX_PUSH = 0.1
+"""The longest push commanded before the hand lifts and plans again (m)."""
+PATIENCE = 60
+"""Steps a phase may take before the pusher gives up on it and plans again (a hand that cannot
+get down beside the object, or an object that does not come to rest within the tolerance)."""
 
 
 def yaw_to_go(T_obj: np.ndarray, T_ref: np.ndarray) -> float:
-    """The turn about the vertical that takes the object's orientation nearest the reference's (rad)."""
+    """The vertical component of the rotation vector from the object's orientation to the
+    reference's (rad): the turn about the vertical still to go, while the object has not tipped."""
     return float(Rotation.from_matrix(T_ref[:3, :3] @ T_obj[:3, :3].T).as_rotvec()[2])
 
 
@@ -90,24 +98,30 @@ class Pusher:
         self.phase = np.full(n, APPROACH)
         self.goal, self.direction = np.zeros((n, 3)), np.zeros((n, 2))
         self.sign, self.top, self.pushed = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.steps = np.zeros(n, dtype=int)
+        """Steps spent in the current phase."""
 
     def yaw(self, i: int, T_obj: np.ndarray) -> float:
+        """The yaw still to go towards the reference nearest now (`field.anchor`; it may change
+        during a push, which then ends at the sign's change)."""
         return yaw_to_go(T_obj, self.env.field.refs[i, self.env.field.anchor[i]].numpy())
 
     def replan(self, i: int, T_obj: np.ndarray, cloud: np.ndarray) -> None:
         yaw = self.yaw(i, T_obj)
         self.goal[i], self.direction[i], self.top[i] = plan(cloud, yaw, self.rng.choice([-1.0, 1.0]))
-        self.sign[i], self.pushed[i], self.phase[i] = np.sign(yaw), 0.0, APPROACH
+        self.sign[i], self.pushed[i], self.phase[i], self.steps[i] = np.sign(yaw), 0.0, APPROACH, 0
 
     def actions(self, state: dict, cloud: np.ndarray) -> np.ndarray:
         """This step's commands (N, 6) in [−1, 1] from the environments' state and the objects'
         clouds (N, P, 3): position towards each phase's target, the hand turned towards its
-        pushing orientation."""
+        pushing orientation. Commands are measured from the IK's own targets, which may lead the
+        hand (`ik.CARRY`), so that a lagging hand is not sent further than asked."""
         tcp, scale = state["tcp"], self.env.action_scale
+        held, held_rotation = self.env.ik.position, self.env.ik.rotation
         target, turn = tcp.copy(), np.zeros((len(tcp), 3))
         for i in range(len(tcp)):
             yaw = self.yaw(i, state["T_obj"][i])
-            now = Rotation.from_matrix(state["T_tcp"][i, :3, :3])
+            now = held_rotation[i]
             turns = [(hand_rotation(self.direction[i], self.tilt) * half * now.inv()).as_rotvec() for half in HALF_TURNS]
             turn[i] = min(turns, key=np.linalg.norm)  # the hand is symmetric about its approach axis
             high = self.top[i] + CLEAR + TIP_BELOW_TCP
@@ -115,23 +129,27 @@ class Pusher:
                 aloft = tcp[i, 2] >= high - 0.01
                 if np.linalg.norm(tcp[i, :2] - self.goal[i, :2]) > (0.01 if aloft else 0.03):  # up, across, down
                     target[i] = [*self.goal[i, :2], high] if aloft else [*tcp[i, :2], high]
-                    turn[i] *= aloft
+                    if not aloft:
+                        turn[i] = 0.0  # no turning low beside the object
                 elif np.linalg.norm(turn[i]) > 0.1:
                     target[i] = [*self.goal[i, :2], high]  # turned before going down beside the object
                 else:
                     target[i] = self.goal[i]
                     if abs(tcp[i, 2] - self.goal[i, 2]) < 0.005:
-                        self.phase[i] = PUSH
+                        self.phase[i], self.steps[i] = PUSH, 0
             elif self.phase[i] == PUSH:
                 target[i] = [*(tcp[i, :2] + self.direction[i] * PUSH_STEP), self.goal[i, 2]]
                 self.pushed[i] += PUSH_STEP
-                if abs(np.degrees(yaw)) < self.done or np.sign(yaw) != self.sign[i] or self.pushed[i] > 0.1:
-                    self.phase[i] = LIFT
+                if abs(np.degrees(yaw)) < self.done or np.sign(yaw) != self.sign[i] or self.pushed[i] > MAX_PUSH:
+                    self.phase[i], self.steps[i] = LIFT, 0
             if self.phase[i] == LIFT:
                 target[i] = [*tcp[i, :2], high + 0.05]
                 if tcp[i, 2] > high + 0.04 and abs(np.degrees(yaw)) >= self.done:
                     self.replan(i, state["T_obj"][i], cloud[i])  # not turned far enough: again
-        return np.concatenate([np.clip((target - tcp) / scale[0], -1, 1), np.clip(turn / scale[1], -1, 1)], axis=1)
+            self.steps[i] += 1
+            if self.steps[i] > PATIENCE and self.phase[i] != PUSH:
+                self.replan(i, state["T_obj"][i], cloud[i])
+        return np.concatenate([np.clip((target - held) / scale[0], -1, 1), np.clip(turn / scale[1], -1, 1)], axis=1)
 
 
 def run(env: GompEnv, pusher: Pusher, episodes: int) -> list[dict]:
@@ -170,6 +188,7 @@ def main() -> None:
     for e in episodes:
         by_object.setdefault(e["object_id"], []).append(e)
     summary = {"episodes": len(episodes), "success_rate": float(np.mean([e["success"] for e in episodes])),
+               "object_mean_success_rate": float(np.mean([np.mean([e["success"] for e in v]) for v in by_object.values()])),
                "tipped": float(np.mean([e["turned_deg"] >= TURNED for e in episodes])),
                "mean_steps": float(np.mean([e["steps"] for e in episodes])),
                "objects": {k: {"episodes": len(v), "success_rate": float(np.mean([e["success"] for e in v])),
