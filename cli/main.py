@@ -18,6 +18,7 @@ from gomp_data.cli.console import OBJECTS_HELP, EXIT_FAILED, EXIT_OK, console, e
 from gomp_data.cli.inspection import inspect, validate
 from gomp_data.cli.sampler import sampler_app
 from gomp_data.errors import GompDataError
+from gomp_data.grasps.se3dif.checkpoints import DEFAULT, MAX_OVERSAMPLE
 
 app = typer.Typer(help="Build graspable sets from object meshes.", no_args_is_help=True, add_completion=False)
 objects_app = typer.Typer(help="Object catalogues.", no_args_is_help=True)
@@ -83,6 +84,9 @@ def build(
     grasp_discriminator: Optional[str] = typer.Option(None, "--grasp-discriminator", help="Rank se3dif's oversampled "
                                                       "grasps by this discriminator (sampler train-discriminator) "
                                                       "instead of the energy."),
+    grasp_max_oversample: Optional[int] = typer.Option(None, "--grasp-max-oversample", min=1, help="se3dif: draws per "
+                                                       "grasp at most, more drawn where few are clear of the object's "
+                                                       f"hulls (default {MAX_OVERSAMPLE})."),
     grasp_candidates: int = typer.Option(2000, "--grasp-candidates", min=1, help="Collision-free grasp candidates per "
                                          "object (analytic), or grasps sampled per object (se3dif)."),
     num_references: int = typer.Option(10, "--num-references", min=1, help="References (G) kept per object."),
@@ -92,17 +96,17 @@ def build(
     from gomp_data.datasets import open_source
     from gomp_data.pipelines.executors import make_executor
     from gomp_data.pipelines.runner import BuildConfig, build as run_build, resolve_stages
-    from gomp_data.grasps.se3dif.checkpoints import DEFAULT
     from gomp_data.pipelines.stages import default_params
 
     if units not in ("auto", "m", "cm", "mm"):
         raise usage_error(f"--units {units!r}: expected auto, m, cm or mm")
-    for flag, value in (("--grasp-checkpoint", grasp_checkpoint), ("--grasp-discriminator", grasp_discriminator)):
+    for flag, value in (("--grasp-checkpoint", grasp_checkpoint), ("--grasp-discriminator", grasp_discriminator),
+                        ("--grasp-max-oversample", grasp_max_oversample)):
         if value is not None and grasp_sampler != "se3dif":
             raise usage_error(f"{flag} is read by --grasp-sampler se3dif only, not {grasp_sampler}")
     try:
         params = default_params(grasp_sampler, grasp_candidates, grasp_checkpoint or DEFAULT, check=True,
-                                discriminator=grasp_discriminator)
+                                discriminator=grasp_discriminator, max_oversample=grasp_max_oversample or MAX_OVERSAMPLE)
         params["assets"].update(units=units, density=density)
         source = open_source(objects, ycb_mirror=ycb_mirror)
         params["references"].update(num_references=num_references)

@@ -12,6 +12,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from gomp_data.cli.console import OBJECTS_HELP, console, err_console, progress, usage_error
+from gomp_data.grasps.se3dif.checkpoints import MAX_OVERSAMPLE
 
 sampler_app = typer.Typer(help="The SE(3)-diffusion grasp sampler.", no_args_is_help=True)
 
@@ -107,6 +108,8 @@ def sample(
     n: int = typer.Option(100, "-n", min=1),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the grasps as (n, 4, 4) .npy."),
     seed: int = typer.Option(0, "--seed"),
+    max_oversample: int = typer.Option(MAX_OVERSAMPLE, "--max-oversample", min=1, help="Draws per grasp at most: where "
+                                       "few draws are clear of the object, more are drawn, up to this many a grasp."),
 ) -> None:
     """Sample grasps for one mesh."""
     import time
@@ -125,7 +128,7 @@ def sample(
     if not len(shape.faces):
         raise usage_error(f"--mesh {mesh}: no faces")
     start = time.perf_counter()
-    grasps = sample_grasps(net, surface_cloud(shape, np.random.default_rng(seed)), n, seed)
+    grasps = sample_grasps(net, surface_cloud(shape, np.random.default_rng(seed)), n, seed, max_oversample=max_oversample)
     seconds = time.perf_counter() - start
     if out is not None:
         np.save(out, grasps)
@@ -147,6 +150,8 @@ def evaluate(
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write the figures as JSON."),
     discriminator: Optional[Path] = typer.Option(None, "--discriminator", help="Rank the oversampled grasps by this "
                                                  "discriminator (sampler train-discriminator) instead of the energy."),
+    max_oversample: int = typer.Option(MAX_OVERSAMPLE, "--max-oversample", min=1, help="Draws per grasp at most: where "
+                                       "few draws are clear of the object, more are drawn, up to this many a grasp."),
 ) -> None:
     """Sample for each object, score every grasp with the annotator's collision check and
     MuJoCo trial, and compare with the analytic candidates and random poses."""
@@ -186,14 +191,14 @@ def evaluate(
         task = bar.add_task("objects", total=len(ready))
         for object_id in ready:
             try:
-                rows.append(evaluate_object(net, out, object_id, n, seed, discriminator=ranker))
+                rows.append(evaluate_object(net, out, object_id, n, seed, discriminator=ranker, max_oversample=max_oversample))
             except GompDataError as e:
                 raise usage_error(str(e))
             bar.advance(task)
     if not rows:
         raise usage_error("no object could be evaluated")
     report = {"checkpoint": str(checkpoint), "discriminator": str(discriminator) if discriminator else None,
-              "split": "only" if only else split, "samples_per_object": n,
+              "split": "only" if only else split, "samples_per_object": n, "max_oversample": max_oversample,
               **summarise(rows), "objects": rows}
     table = Table(title=f"{Path(checkpoint).name} on {len(rows)} objects ({report['split']})")
     for column in ("object", "success", "collision-free", "coverage", "EMD", "analytic", "analytic (FCL-clear)", "random"):

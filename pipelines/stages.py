@@ -6,7 +6,7 @@ from gomp_data.assets.build import AssetParams, build_assets
 from gomp_data.errors import ConfigError
 from gomp_data.grasps.annotate import AnnotationParams, annotate
 from gomp_data.grasps.artifacts import SAMPLERS
-from gomp_data.grasps.se3dif.checkpoints import DEFAULT, checkpoint_params, resolve
+from gomp_data.grasps.se3dif.checkpoints import DEFAULT, MAX_OVERSAMPLE, checkpoint_params, resolve
 from gomp_data.references.build import ReferenceParams, build_references
 from gomp_data.shards.reader import table_records
 from gomp_data.shards.row import object_row, write_row
@@ -34,11 +34,12 @@ def _run_assets(ctx: StageContext) -> dict:
 
 
 def grasp_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: str = DEFAULT, check: bool = False,
-                 discriminator: str | None = None) -> dict:
+                 discriminator: str | None = None, max_oversample: int = MAX_OVERSAMPLE) -> dict:
     """The grasps stage's parameters: the sampler, the grasps per object, the trial, and only
-    what the chosen sampler reads (the checkpoint for se3dif and the discriminator ranking its
-    samples when one is given, the friction cone for analytic), so that the cache key changes
-    with nothing else. `check` loads the checkpoint and the discriminator first."""
+    what the chosen sampler reads (for se3dif the checkpoint, the discriminator ranking its
+    samples when one is given and the most draws a grasp; the friction cone for analytic), so
+    that the cache key changes with nothing else. `check` loads the checkpoint and the
+    discriminator first."""
     if sampler not in SAMPLERS:
         raise ConfigError(f"grasp sampler {sampler!r}: expected one of {', '.join(SAMPLERS)}")
     annotation = AnnotationParams(candidates=candidates).to_dict()
@@ -46,7 +47,9 @@ def grasp_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: st
         if discriminator is not None:
             raise ConfigError("a grasp discriminator ranks the se3dif sampler's samples; the analytic annotator reads none")
         return {"sampler": "analytic", **annotation}
-    se3dif = checkpoint_params(checkpoint, check=check)
+    if max_oversample < 1:
+        raise ConfigError(f"max_oversample {max_oversample}: expected at least 1 draw a grasp")
+    se3dif = checkpoint_params(checkpoint, check=check) | {"max_oversample": max_oversample}
     if discriminator is not None:
         from gomp_data.grasps.se3dif.discriminator import discriminator_params  # torch, only here
 
@@ -96,9 +99,10 @@ STAGES: dict[str, Stage] = {s.name: s for s in (ASSETS, GRASPS, REFERENCES, SHAR
 
 
 def default_params(sampler: str = "se3dif", candidates: int = 2000, checkpoint: str = DEFAULT, check: bool = False,
-                   discriminator: str | None = None) -> dict[str, dict]:
+                   discriminator: str | None = None, max_oversample: int = MAX_OVERSAMPLE) -> dict[str, dict]:
     """Every stage's defaults, the grasps from `grasp_params(sampler, candidates, checkpoint, check,
-    discriminator)`: by default the design card's build, grasps from the shipped SE(3)-diffusion
-    checkpoint ranked by energy."""
-    return {"assets": AssetParams().to_dict(), "grasps": grasp_params(sampler, candidates, checkpoint, check, discriminator),
+    discriminator, max_oversample)`: by default the design card's build, grasps from the shipped
+    SE(3)-diffusion checkpoint ranked by energy."""
+    return {"assets": AssetParams().to_dict(),
+            "grasps": grasp_params(sampler, candidates, checkpoint, check, discriminator, max_oversample),
             "references": ReferenceParams().to_dict(), "shards": {}}

@@ -17,7 +17,8 @@ import torch
 from gomp_data import shards
 from gomp_data.files import sha256_file
 from gomp_data.grasps.artifacts import ARRAYS, GraspSummary, load_grasps, load_summary
-from gomp_data.grasps.se3dif.checkpoints import shipped_path
+from gomp_data.grasps.se3dif.checkpoints import MAX_OVERSAMPLE, shipped_path
+from gomp_data.shards.stream import GraspSetStream
 
 EXE = str(Path(sys.executable).with_name("gomp-data"))
 OBJECTS = ["small_cube", "soda_can"]
@@ -41,7 +42,8 @@ def test_the_default_build_takes_its_grasps_from_the_shipped_sampler(built):
     manifest = json.loads((built / "manifest.json").read_text())
     grasps = manifest["build"]["params"]["grasps"]
     assert grasps["sampler"] == "se3dif" and "friction_cone" not in grasps
-    assert grasps["se3dif"] == {"checkpoint": "se3dif-compact", "checkpoint_sha256": sha256_file(shipped_path("se3dif-compact"))}
+    assert grasps["se3dif"] == {"checkpoint": "se3dif-compact", "checkpoint_sha256": sha256_file(shipped_path("se3dif-compact")),
+                                "max_oversample": MAX_OVERSAMPLE}
     for object_id in OBJECTS:
         entry = manifest["objects"][object_id]
         summary = load_summary(built / "objects" / object_id / "grasps")
@@ -62,7 +64,7 @@ def test_the_chains_shards_validate_and_hold_the_samplers_grasps(built):
         np.testing.assert_array_equal(record["grasp_T_obj_grasp"], labels["T_obj_grasp"][free].astype(np.float32))
         np.testing.assert_array_equal(record["grasp_success"], labels["success"][free])
         assert record["ref_trial_success"].all() and len(record["ref_T_world_obj"]) <= 10
-    batch = next(iter(torch.utils.data.DataLoader(shards.stream.GraspSetStream(str(built), batch_size="row_group"), batch_size=None)))
+    batch = next(iter(torch.utils.data.DataLoader(GraspSetStream(str(built), batch_size="row_group"), batch_size=None)))
     assert sorted(batch["object_id"]) == OBJECTS
     shown = json.loads(cli("inspect", built, "--json").stdout)
     assert {o["object_id"]: o["grasp_sampler"] for o in shown["objects"]} == dict.fromkeys(OBJECTS, "se3dif")

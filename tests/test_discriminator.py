@@ -188,13 +188,15 @@ def test_a_build_ranks_its_samples_by_a_discriminator_it_names(labelled, tmp_pat
 
     sampler, _ = load(CHECKPOINT)
     ranker, _ = load_discriminator(disc)
-    cloud = surface_cloud(SimObject(out / "objects" / "small_cube" / "assets").mesh, np.random.default_rng(record["seed"]))
+    obj = SimObject(out / "objects" / "small_cube" / "assets")
+    cloud = surface_cloud(obj.mesh, np.random.default_rng(record["seed"]))
+    as_built = {"collides": obj.collider.in_collision, "max_oversample": record["params"]["se3dif"]["max_oversample"]}
     stored = np.load(out / "objects" / "small_cube" / "grasps" / "T_obj_grasp.npy")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the stage's worker samples
     try:
-        again = sample_grasps(sampler, cloud, 16, record["seed"], discriminator=ranker)
-        by_energy = sample_grasps(sampler, cloud, 16, record["seed"])
+        again = sample_grasps(sampler, cloud, 16, record["seed"], discriminator=ranker, **as_built)
+        by_energy = sample_grasps(sampler, cloud, 16, record["seed"], **as_built)
     finally:
         torch.set_num_threads(threads)
     np.testing.assert_allclose(stored, again, atol=1e-5)

@@ -156,6 +156,46 @@ def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_mod
         assert rates["trained"] >= 0.5 and rates["untrained"] <= 0.1, (object_id, rates)
 
 
+def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones_come_first(ycb_assets):
+    from gomp_data.grasps.se3dif.data import surface_cloud
+    from gomp_data.grasps.se3dif.sample import CHOICE, sample_grasps
+    from gomp_data.grasps.se3dif.train import load
+    from gomp_data.sim import SimObject
+
+    out, chosen = ycb_assets
+    net, _ = load(CHECKPOINT)
+    k, n = net.config.oversample, 12
+    cloud = surface_cloud(SimObject(out / "objects" / chosen[0] / "assets").mesh, np.random.default_rng(0))
+    rounds: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def collides_with_share(share: float):
+        """A collision test that flags `share` of the draws, recording what it was shown."""
+        def collides(T: np.ndarray) -> np.ndarray:
+            flags = np.random.default_rng(len(rounds)).random(len(T)) < share
+            rounds.append((T, flags))
+            return flags
+        return collides
+
+    kept = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(0.0), max_oversample=4 * k)
+    assert [len(T) for T, _ in rounds] == [k * n] and kept.shape == (n, 4, 4)  # all clear: one round
+    rounds.clear()
+    sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(1.0), max_oversample=3 * k)
+    assert [len(T) for T, _ in rounds] == [k * n] * 3  # none clear: up to max_oversample·n draws
+    rounds.clear()
+    kept = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(0.8))
+    assert len(rounds) == 1  # by default, k·n draws whatever their collisions
+    rounds.clear()
+    kept = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(0.8), max_oversample=8 * k)
+    drawn, flags = np.concatenate([T for T, _ in rounds]), np.concatenate([f for _, f in rounds])
+    assert np.count_nonzero(~flags) >= CHOICE * n and np.count_nonzero(~flags[:-len(rounds[-1][0])]) < CHOICE * n  # stops once enough
+    assert 1 < len(rounds) < 8
+    index = [int(np.flatnonzero(np.all(np.isclose(drawn, g), axis=(1, 2)))[0]) for g in kept]
+    assert not flags[index].any()  # only clear draws kept
+    rounds.clear()
+    again = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(0.8), max_oversample=8 * k)
+    np.testing.assert_array_equal(kept, again)  # seeded: the same draws
+
+
 def test_the_cloud_collision_check_agrees_with_the_annotators_fcl_check(ycb_assets):
     from gomp_data.grasps.se3dif.data import surface_cloud
     from gomp_data.grasps.se3dif.evaluate import random_poses
@@ -185,7 +225,7 @@ def test_cli_samples_a_mesh_and_the_grasps_stage_labels_every_sample(ycb_mesh, t
 
     out = tmp_path / "build"
     built = cli("build", "--objects", "primitives", "--only", "cracker_box", "--stages", "grasps", "--out", str(out),
-                "--grasp-checkpoint", str(CHECKPOINT), "--grasp-candidates", "40", "--workers", "1")
+                "--grasp-checkpoint", str(CHECKPOINT), "--grasp-candidates", "40", "--grasp-max-oversample", "8", "--workers", "1")
     assert built.returncode == 0, built.stdout + built.stderr
     folder = out / "objects" / "cracker_box" / "grasps"
     summary = json.loads((folder / "summary.json").read_text())
@@ -196,7 +236,11 @@ def test_cli_samples_a_mesh_and_the_grasps_stage_labels_every_sample(ycb_mesh, t
     assert summary["success_rate"] == summary["successes"] / 40
     assert summary["collision_free"] == int((~collision).sum())
     record = json.loads((out / "objects" / "cracker_box" / "stage-grasps.json").read_text())
-    assert record["params"]["se3dif"] == {"checkpoint": "se3dif-compact", "checkpoint_sha256": sha256_file(CHECKPOINT)}
+    assert record["params"]["se3dif"] == {"checkpoint": "se3dif-compact", "checkpoint_sha256": sha256_file(CHECKPOINT),
+                                          "max_oversample": 8}
+    analytic = cli("build", "--objects", "primitives", "--only", "cracker_box", "--stages", "grasps", "--out", str(out),
+                   "--grasp-sampler", "analytic", "--grasp-max-oversample", "8")
+    assert analytic.returncode == 2 and "--grasp-max-oversample" in analytic.stderr  # read by se3dif only
 
 
 def test_cli_eval_writes_the_figures(tmp_path):

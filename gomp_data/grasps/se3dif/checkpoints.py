@@ -16,6 +16,9 @@ from gomp_data.files import sha256_file
 SHIPPED = {"se3dif-compact": "se3dif-compact.pt"}
 """Name → file in `gomp_data.models` (the repository's `models/`, whose README says how each was made)."""
 DEFAULT = "se3dif-compact"
+MAX_OVERSAMPLE = 16
+"""The build's `max_oversample` (`sample.sample_grasps`) by default: up to four rounds of the
+compact configuration's 4 draws a grasp where few draws are clear of the hulls."""
 
 
 def shipped_path(name: str) -> Path:

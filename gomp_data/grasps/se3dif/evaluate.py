@@ -25,6 +25,7 @@ from scipy.optimize import linear_sum_assignment
 from gomp_data.errors import ConfigError
 from gomp_data.grasps.artifacts import load_grasps, load_summary
 from gomp_data.grasps.labels import check_grasps
+from gomp_data.grasps.se3dif.checkpoints import MAX_OVERSAMPLE
 from gomp_data.grasps.se3dif.data import surface_cloud
 from gomp_data.grasps.se3dif.discriminator import GraspDiscriminator
 from gomp_data.grasps.se3dif.lie import random_rotations
@@ -86,9 +87,10 @@ def emd(samples: np.ndarray, reference: np.ndarray, rng: np.random.Generator) ->
 
 
 def evaluate_object(net: GraspDiffusionField, build: Path, object_id: str, n: int, seed: int,
-                    trial: TrialParams = TrialParams(), discriminator: GraspDiscriminator | None = None) -> dict:
-    """One object's figures: the sampler's (ranked by `discriminator` when given), the analytic
-    candidates' and random poses'."""
+                    trial: TrialParams = TrialParams(), discriminator: GraspDiscriminator | None = None,
+                    max_oversample: int = MAX_OVERSAMPLE) -> dict:
+    """One object's figures: the sampler's as the build samples (ranked by `discriminator` when
+    given, clear of the hulls first), the analytic candidates' and random poses'."""
     folder = Path(build) / "objects" / object_id
     if load_summary(folder / "grasps").sampler != "analytic":
         raise ConfigError(f"{build}: the grasps of {object_id} are not the analytic annotator's; "
@@ -98,7 +100,8 @@ def evaluate_object(net: GraspDiffusionField, build: Path, object_id: str, n: in
     rng = np.random.default_rng(seed)
     cloud = surface_cloud(mesh, rng)
     start = time.perf_counter()
-    grasps = sample_grasps(net, cloud, n, seed, discriminator=discriminator)
+    grasps = sample_grasps(net, cloud, n, seed, discriminator=discriminator, collides=collider.in_collision,
+                           max_oversample=max_oversample)
     seconds = time.perf_counter() - start
     checked = check_grasps(xml, collider, grasps, trial)
     labels = load_grasps(folder / "grasps")

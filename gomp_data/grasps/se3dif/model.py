@@ -179,9 +179,11 @@ class GraspDiffusionField(nn.Module):
 
 def _nearest(x: torch.Tensor, cloud: torch.Tensor, k: int) -> torch.Tensor:
     """(B, M, k) indices of each point's k nearest cloud points, nearest first: a k-d tree per
-    object (cdist and topk took 40% of the sampling time)."""
+    object (cdist and topk took 40% of the sampling time), queried on torch's threads (a build
+    worker has one)."""
     x, cloud = x.cpu().double().numpy(), cloud.cpu().double().numpy()
-    return torch.from_numpy(np.stack([cKDTree(c).query(q, k)[1] for q, c in zip(x, cloud)]))
+    workers = torch.get_num_threads()
+    return torch.from_numpy(np.stack([cKDTree(c).query(q, k, workers=workers)[1] for q, c in zip(x, cloud)]))
 
 
 def parameter_count(model: nn.Module) -> int:

@@ -8,14 +8,21 @@ trained on) and s the score −∂E/∂δ; a last noise-free step δ = σ_min² 
 noise (Tweedie). Gradient evaluations per grasp: `sampling_steps` + 1, times `oversample`.
 
 With `oversample` k > 1 the k·n drawn grasps are ranked and n kept: first those whose open hand
-(the annotator's palm and finger boxes) holds none of the object's cloud points, then by energy
-at σ_min, or by a discriminator's score when one is given (`discriminator`: trained on the
-sampler's failures as well as its successes). The energy alone ranks collisions poorly (it
-never saw a colliding grasp in training), and a grasp that collides is a failure whatever its
-energy.
+is clear of the object, then by energy at σ_min, or by a discriminator's score when one is given
+(`discriminator`: trained on the sampler's failures as well as its successes). The energy alone
+ranks collisions poorly (it never saw a colliding grasp in training), and a grasp that collides
+is a failure whatever its energy. Clear means clear of the object's hulls by the annotator's own
+FCL test where the caller knows them (the build does), else clear of its cloud. Where fewer than
+CHOICE·n of the draws are clear, more are drawn (as many as the clear share so far says are
+needed, k·n at most a round), up to `max_oversample`·n in all: on shapes unlike the training set
+most draws can collide (a thin-walled bin: 7 in 8), and the ranking needs clear draws to choose
+among (BENCHMARKS.md, issue 20); objects with enough of them cost no more.
 """
 
 from __future__ import annotations
+
+import math
+from typing import Callable
 
 import numpy as np
 import torch
@@ -28,6 +35,13 @@ from gomp_data.grasps.se3dif.model import GraspDiffusionField, Shape
 from gomp_data.gripper import collision_boxes
 
 
+CHOICE = 2
+"""Clear draws per grasp kept that extra rounds of drawing aim for: with as many clear draws as
+grasps kept, the ranking has no choice. On 15 of the hardest held-out procedural objects, 16
+draws a grasp at most, trial success was 71% stopping at n clear, 86% at 2n, 88% at 3n (80, 52
+and 41 grasps/s); on all 42, 8 at most: 86.0% at 1.5n, 87.9% at 2n (96 and 94 grasps/s)."""
+
+
 def noise_levels(net: GraspDiffusionField) -> torch.Tensor:
     c = net.config
     return torch.logspace(np.log10(c.sigma_max), np.log10(c.sigma_min), c.sampling_steps + 1)
@@ -35,23 +49,42 @@ def noise_levels(net: GraspDiffusionField) -> torch.Tensor:
 
 @torch.no_grad()
 def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int = 0, batch: int = 512,
-                  discriminator: GraspDiscriminator | None = None) -> np.ndarray:
+                  discriminator: GraspDiscriminator | None = None,
+                  collides: Callable[[np.ndarray], np.ndarray] | None = None, max_oversample: int | None = None) -> np.ndarray:
     """(n, 4, 4) grasps (object frame, float64) for an object given by its oriented surface
     cloud (N, 6): points (m) and outward normals, as `data.surface_cloud` gives. With the
-    configuration's `oversample` k > 1, k·n grasps are drawn and the best n returned: those clear
-    of the cloud first, then by energy at σ_min or by `discriminator`'s score (see the module
-    docstring), for k times the cost."""
+    configuration's `oversample` k > 1, k·n grasps are drawn, more while fewer than CHOICE·n are
+    clear (up to `max_oversample`·n, by default k·n), and the best n returned: the clear ones
+    first, then by energy at σ_min or by `discriminator`'s score (see the module docstring).
+    `collides` maps grasps (G, 4, 4) to bool (G,); by default, the open hand holds a cloud point."""
     k = net.config.oversample
     if discriminator is not None and k < 2:
         raise ConfigError("a discriminator ranks oversampled grasps, and this sampler draws one per grasp (oversample 1)")
     shape, centre = encoded(net, cloud, seed)
-    drawn = _langevin(net, shape, centre, k * n, seed, batch)
-    return _ranked(net, shape, centre, cloud, drawn, n, discriminator, seed) if k > 1 else drawn
-
-
-def _langevin(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, n: int, seed: int, batch: int) -> np.ndarray:
-    c = net.config
     generator = torch.Generator().manual_seed(seed)
+    if k == 1:
+        return _langevin(net, shape, centre, n, generator, batch)
+    collides = collides or (lambda T: hand_holds_points(T, cloud[:, :3]))
+    drawn, hit = np.zeros((0, 4, 4)), np.zeros(0, dtype=bool)
+    limit = max(k, max_oversample or k) * n
+    while len(drawn) < limit and (clear := np.count_nonzero(~hit)) < CHOICE * n:
+        more = _langevin(net, shape, centre, _round_size(len(drawn), clear, n, k, limit), generator, batch)
+        drawn, hit = np.concatenate([drawn, more]), np.concatenate([hit, collides(more)])
+    return _ranked(net, shape, centre, cloud, drawn, hit, n, discriminator, seed)
+
+
+def _round_size(drawn: int, clear: int, n: int, k: int, limit: int) -> int:
+    """Draws in the next round: k·n first, then as many as the clear share so far says will
+    reach CHOICE·n clear (n at least, k·n at most), within `limit` in all."""
+    if not drawn:
+        return min(k * n, limit)
+    wanted = math.ceil((CHOICE * n - clear) * drawn / clear) if clear else k * n
+    return min(max(wanted, n), k * n, limit - drawn)
+
+
+def _langevin(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, n: int, generator: torch.Generator,
+              batch: int) -> np.ndarray:
+    c = net.config
     sigmas = noise_levels(net)
     out = []
     for start in range(0, n, batch):
@@ -77,13 +110,14 @@ def encoded(net: GraspDiffusionField, cloud: np.ndarray, seed: int):
     return net.encode(torch.as_tensor(normalised_cloud(points, centre, c.scale), dtype=torch.float32)[None]), centre
 
 
-def _ranked(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, cloud: np.ndarray, grasps: np.ndarray, n: int,
-            discriminator: GraspDiscriminator | None, seed: int) -> np.ndarray:
-    """The n best of `grasps`: clear of the cloud before colliding, then lowest energy (or highest
-    discriminator score) first."""
-    cost = -scores(discriminator, cloud, grasps, seed) if discriminator is not None else energies(net, shape, centre, grasps)
-    order = np.lexsort((cost, hand_holds_points(grasps, cloud[:, :3])))
-    return grasps[np.sort(order[:n])]
+def _ranked(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, cloud: np.ndarray, grasps: np.ndarray,
+            collides: np.ndarray, n: int, discriminator: GraspDiscriminator | None, seed: int) -> np.ndarray:
+    """The n best of `grasps`: clear (not `collides`) before colliding, then lowest energy (or
+    highest discriminator score) first; only the clear ones are scored when there are n of them."""
+    scored = np.flatnonzero(~collides) if np.count_nonzero(~collides) >= n else np.arange(len(grasps))
+    T = grasps[scored]
+    cost = -scores(discriminator, cloud, T, seed) if discriminator is not None else energies(net, shape, centre, T)
+    return grasps[np.sort(scored[np.lexsort((cost, collides[scored]))[:n]])]
 
 
 @torch.no_grad()

@@ -17,7 +17,7 @@ from gomp_data.errors import ConfigError
 from gomp_data.files import sha256_file
 from gomp_data.grasps.artifacts import summarise, write_grasps
 from gomp_data.grasps.labels import check_grasps
-from gomp_data.grasps.se3dif.checkpoints import resolve
+from gomp_data.grasps.se3dif.checkpoints import MAX_OVERSAMPLE, resolve
 from gomp_data.grasps.se3dif.data import surface_cloud
 from gomp_data.grasps.se3dif.discriminator import load_discriminator
 from gomp_data.grasps.se3dif.sample import sample_grasps
@@ -37,6 +37,8 @@ class SynthesisParams:
     discriminator: str | None = None
     """A discriminator file ranking the oversampled grasps instead of the energy (`sample`)."""
     discriminator_sha256: str | None = None
+    max_oversample: int = MAX_OVERSAMPLE
+    """Draws per grasp kept at most, more drawn where few are clear of the hulls (`sample`)."""
 
     @classmethod
     def from_dict(cls, d: dict) -> "SynthesisParams":
@@ -57,7 +59,8 @@ def synthesize(assets: Path, out_dir: Path, params: SynthesisParams, seed: int =
             raise ConfigError(f"{params.discriminator} is no longer the discriminator this build names "
                               f"(sha256 {params.discriminator_sha256[:12]}…)")
         ranker, _ = load_discriminator(Path(params.discriminator))
-    T = sample_grasps(net, surface_cloud(obj.mesh, np.random.default_rng(seed)), params.samples, seed, discriminator=ranker)
+    T = sample_grasps(net, surface_cloud(obj.mesh, np.random.default_rng(seed)), params.samples, seed, discriminator=ranker,
+                      collides=obj.collider.in_collision, max_oversample=params.max_oversample)
     labels = check_grasps(obj.xml, obj.collider, T, params.trial)
     arrays = {"T_obj_grasp": T, **labels, "width": labels["final_opening"], "contacts": np.full((len(T), 2, 3), np.nan)}
     summary = summarise(obj.object_id, "se3dif", arrays, params.trial.duration, checkpoint_sha256=params.checkpoint_sha256)
