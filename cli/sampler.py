@@ -49,7 +49,8 @@ def _with_progress(steps: int, validated: str, run):
 def train(
     grasps: Path = typer.Option(..., "--grasps", help="A build folder with the grasps stage done (its labels are the data)."),
     out: Path = typer.Option(..., "--out", help="Checkpoint file (.pt); the loss plot goes beside it (.png)."),
-    config: str = typer.Option("compact", "--config", help="compact (2-core CPU) or paper (SE(3)-DiF's size, for a GPU)."),
+    config: str = typer.Option("compact", "--config", help="compact (2-core CPU), narrow (compact, its decoder half "
+                               "as wide: 1.7× the sampling speed) or paper (SE(3)-DiF's size, for a GPU)."),
     steps: int = typer.Option(6000, "--steps", min=1),
     seed: int = typer.Option(0, "--seed"),
     resume: bool = typer.Option(False, "--resume", help="Continue from --out when it exists."),

@@ -58,6 +58,8 @@ def test_configurations_and_gripper_points():
     assert parameter_count(GraspDiffusionField(CONFIGS["paper"])) == pytest.approx(2.9e6, rel=0.05)
     assert CONFIGS["paper"].sampling_steps + 1 == 240
     assert parameter_count(GraspDiffusionField(CONFIGS["compact"])) < 0.2 * parameter_count(GraspDiffusionField(CONFIGS["paper"]))
+    narrow, compact = CONFIGS["narrow"].to_dict(), CONFIGS["compact"].to_dict()
+    assert {k for k in compact if narrow[k] != compact[k]} == {"name", "decoder"}  # the decoder's width alone
 
 
 def test_coverage_and_emd_see_a_collapsed_sampler():
