@@ -160,7 +160,7 @@ def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_mod
 
 def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones_come_first(ycb_assets):
     from gomp_data.grasps.se3dif.data import surface_cloud
-    from gomp_data.grasps.se3dif.sample import CHOICE, sample_grasps
+    from gomp_data.grasps.se3dif.sample import CHOICE, encoded, energies, sample_grasps
     from gomp_data.grasps.se3dif.train import load
     from gomp_data.sim import SimObject
 
@@ -168,6 +168,7 @@ def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones
     net, _ = load(CHECKPOINT)
     k, n = net.config.oversample, 12
     cloud = surface_cloud(SimObject(out / "objects" / chosen[0] / "assets").mesh, np.random.default_rng(0))
+    shape, centre = encoded(net, cloud, 0)
     rounds: list[tuple[np.ndarray, np.ndarray]] = []
 
     def collides_with_share(share: float):
@@ -178,24 +179,34 @@ def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones
             return flags
         return collides
 
-    kept = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(0.0), max_oversample=4 * k)
+    def run(share: float, **kwargs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        rounds.clear()
+        kept = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(share), **kwargs)
+        return kept, np.concatenate([T for T, _ in rounds]), np.concatenate([f for _, f in rounds])
+
+    def indices(kept: np.ndarray, drawn: np.ndarray) -> np.ndarray:
+        return np.array([int(np.flatnonzero(np.all(np.isclose(drawn, g), axis=(1, 2)))[0]) for g in kept])
+
+    kept, drawn, _ = run(0.0, max_oversample=4 * k)
     assert [len(T) for T, _ in rounds] == [k * n] and kept.shape == (n, 4, 4)  # all clear: one round
-    rounds.clear()
-    sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(1.0), max_oversample=3 * k)
-    assert [len(T) for T, _ in rounds] == [k * n] * 3  # none clear: up to max_oversample·n draws
-    rounds.clear()
-    kept = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(0.8))
+    kept, drawn, flags = run(0.6)
     assert len(rounds) == 1  # by default, k·n draws whatever their collisions
-    rounds.clear()
-    kept = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(0.8), max_oversample=8 * k)
-    drawn, flags = np.concatenate([T for T, _ in rounds]), np.concatenate([f for _, f in rounds])
-    assert np.count_nonzero(~flags) >= CHOICE * n and np.count_nonzero(~flags[:-len(rounds[-1][0])]) < CHOICE * n  # stops once enough
-    assert 1 < len(rounds) < 8
-    index = [int(np.flatnonzero(np.all(np.isclose(drawn, g), axis=(1, 2)))[0]) for g in kept]
-    assert not flags[index].any()  # only clear draws kept
-    rounds.clear()
-    again = sample_grasps(net, cloud, n, seed=0, collides=collides_with_share(0.8), max_oversample=8 * k)
-    np.testing.assert_array_equal(kept, again)  # seeded: the same draws
+    kept, drawn, flags = run(0.6, max_oversample=4 * k)
+    clear = int(np.count_nonzero(~rounds[0][1]))
+    assert clear < CHOICE * n and len(rounds) >= 2
+    assert len(rounds[1][0]) == max(n, -(-(CHOICE * n - clear) * k * n // clear)) < k * n  # sized by the clear share
+    assert np.count_nonzero(~flags) >= CHOICE * n > np.count_nonzero(~flags[:-len(rounds[-1][0])])  # stops once enough
+    assert not flags[indices(kept, drawn)].any()  # only clear draws kept
+    clear_energy = energies(net, shape, centre, drawn[~flags])
+    assert np.isin(indices(kept, drawn), np.flatnonzero(~flags)[np.argsort(clear_energy)[:n]]).all()  # the lowest energies
+    np.testing.assert_array_equal(kept, run(0.6, max_oversample=4 * k)[0])  # seeded: the same draws
+    kept, drawn, flags = run(1.0, max_oversample=3 * k)
+    assert [len(T) for T, _ in rounds] == [k * n] * 3  # none clear: up to max_oversample·n draws
+    assert np.isin(indices(kept, drawn), np.argsort(energies(net, shape, centre, drawn))[:n]).all()
+    kept, drawn, flags = run(0.97, max_oversample=2 * k)
+    assert 0 < np.count_nonzero(~flags) < n and np.isin(np.flatnonzero(~flags), indices(kept, drawn)).all()  # every clear one
+    run(0.0, max_oversample=1)
+    assert [len(T) for T, _ in rounds] == [n]  # at most means at most
 
 
 def test_the_cloud_collision_check_agrees_with_the_annotators_fcl_check(ycb_assets):

@@ -17,8 +17,8 @@ SHIPPED = {"se3dif-compact": "se3dif-compact.pt"}
 """Name → file in `gomp_data.models` (the repository's `models/`, whose README says how each was made)."""
 DEFAULT = "se3dif-compact"
 MAX_OVERSAMPLE = 16
-"""The build's `max_oversample` (`sample.sample_grasps`) by default: up to four rounds of the
-compact configuration's 4 draws a grasp where few draws are clear of the hulls."""
+"""The build's `max_oversample` (`sample.sample_grasps`) by default: where few draws are clear of
+the hulls, up to four times the compact configuration's 4 draws a grasp."""
 
 
 def shipped_path(name: str) -> Path:

@@ -10,8 +10,9 @@ crop gives a zero vector and the crop's fill as its only evidence), then an MLP 
 
 Training examples are the samples of a build whose grasps came from the sampler (`--grasp-sampler
 se3dif`), labelled by the annotator (FCL against the hulls, then the trial). The ranking it
-serves comes after the cloud collision check (`sample._ranked`), so its examples are the samples
-that check passes, a hull collision it misses counting as a failure. They should be the
+serves comes after a collision check (`sample._ranked`: the cloud's, or the hulls' in a build),
+so its examples are the samples the cloud check passes, a hull collision it misses counting as
+a failure. They should be the
 sampler's raw draws, what the ranking sees: a build's samples are what the energy kept, and a
 discriminator trained on those alone never saw the draws the energy turns away. A build from a
 copy of the sampler checkpoint with `oversample` 1 keeps every draw (runs/sampler-family/). Objects and

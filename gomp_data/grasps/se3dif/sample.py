@@ -37,9 +37,8 @@ from gomp_data.gripper import collision_boxes
 
 CHOICE = 2
 """Clear draws per grasp kept that extra rounds of drawing aim for: with as many clear draws as
-grasps kept, the ranking has no choice. On 15 of the hardest held-out procedural objects, 16
-draws a grasp at most, trial success was 71% stopping at n clear, 86% at 2n, 88% at 3n (80, 52
-and 41 grasps/s); on all 42, 8 at most: 86.0% at 1.5n, 87.9% at 2n (96 and 94 grasps/s)."""
+grasps kept, the ranking has no choice. On the 42 held-out procedural objects, 8 draws a grasp
+at most: 86.0% trial success at 1.5n, 87.9% at 2n (96 and 94 grasps/s; BENCHMARKS.md, issue 20)."""
 
 
 def noise_levels(net: GraspDiffusionField) -> torch.Tensor:
@@ -53,10 +52,11 @@ def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int
                   collides: Callable[[np.ndarray], np.ndarray] | None = None, max_oversample: int | None = None) -> np.ndarray:
     """(n, 4, 4) grasps (object frame, float64) for an object given by its oriented surface
     cloud (N, 6): points (m) and outward normals, as `data.surface_cloud` gives. With the
-    configuration's `oversample` k > 1, k·n grasps are drawn, more while fewer than CHOICE·n are
-    clear (up to `max_oversample`·n, by default k·n), and the best n returned: the clear ones
-    first, then by energy at σ_min or by `discriminator`'s score (see the module docstring).
-    `collides` maps grasps (G, 4, 4) to bool (G,); by default, the open hand holds a cloud point."""
+    configuration's `oversample` k > 1, k·n grasps are drawn (`max_oversample`·n if fewer), more
+    while fewer than CHOICE·n are clear, up to `max_oversample`·n in all (by default k·n), and the
+    best n returned: the clear ones first, then by energy at σ_min or by `discriminator`'s score
+    (see the module docstring). `collides` maps grasps (G, 4, 4) to bool (G,); by default, the
+    open hand holds a cloud point. A configuration with k = 1 returns its n draws unranked."""
     k = net.config.oversample
     if discriminator is not None and k < 2:
         raise ConfigError("a discriminator ranks oversampled grasps, and this sampler draws one per grasp (oversample 1)")
@@ -66,10 +66,10 @@ def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int
         return _langevin(net, shape, centre, n, generator, batch)
     collides = collides or (lambda T: hand_holds_points(T, cloud[:, :3]))
     drawn, hit = np.zeros((0, 4, 4)), np.zeros(0, dtype=bool)
-    limit = max(k, max_oversample or k) * n
+    limit = (max_oversample or k) * n
     while len(drawn) < limit and (clear := np.count_nonzero(~hit)) < CHOICE * n:
         more = _langevin(net, shape, centre, _round_size(len(drawn), clear, n, k, limit), generator, batch)
-        drawn, hit = np.concatenate([drawn, more]), np.concatenate([hit, collides(more)])
+        drawn, hit = np.concatenate([drawn, more]), np.concatenate([hit, np.asarray(collides(more), dtype=bool)])
     return _ranked(net, shape, centre, cloud, drawn, hit, n, discriminator, seed)
 
 
@@ -77,7 +77,7 @@ def _round_size(drawn: int, clear: int, n: int, k: int, limit: int) -> int:
     """Draws in the next round: k·n first, then as many as the clear share so far says will
     reach CHOICE·n clear (n at least, k·n at most), within `limit` in all."""
     if not drawn:
-        return min(k * n, limit)
+        return min(k * n, limit)  # the first round
     wanted = math.ceil((CHOICE * n - clear) * drawn / clear) if clear else k * n
     return min(max(wanted, n), k * n, limit - drawn)
 
@@ -121,12 +121,17 @@ def _ranked(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, cloud: n
 
 
 @torch.no_grad()
-def energies(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, grasps: np.ndarray) -> np.ndarray:
-    """(G,) energies at σ_min of grasps (object frame) on an encoded object (`encoded`)."""
+def energies(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, grasps: np.ndarray, chunk: int = 1024) -> np.ndarray:
+    """(G,) energies at σ_min of grasps (object frame) on an encoded object (`encoded`), `chunk`
+    grasps at a time (a decoder layer holds chunk × 30 points × its width floats: 31 MB)."""
     c = net.config
-    R = torch.as_tensor(grasps[:, :3, :3], dtype=torch.float32)[None]
-    t = torch.as_tensor(c.scale * (grasps[:, :3, 3] - centre), dtype=torch.float32)[None]
-    return net.energy(R, t, torch.full((1, len(grasps)), c.sigma_min), shape)[0].numpy()
+    out = []
+    for start in range(0, len(grasps), chunk):
+        part = grasps[start:start + chunk]
+        R = torch.as_tensor(part[:, :3, :3], dtype=torch.float32)[None]
+        t = torch.as_tensor(c.scale * (part[:, :3, 3] - centre), dtype=torch.float32)[None]
+        out.append(net.energy(R, t, torch.full((1, len(part)), c.sigma_min), shape)[0].numpy())
+    return np.concatenate(out) if out else np.zeros(0, dtype=np.float32)
 
 
 def hand_holds_points(grasps: np.ndarray, points: np.ndarray, chunk: int = 512) -> np.ndarray:
