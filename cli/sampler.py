@@ -15,6 +15,8 @@ from gomp_data.cli.console import OBJECTS_HELP, console, err_console, progress, 
 from gomp_data.grasps.se3dif.checkpoints import MAX_OVERSAMPLE
 
 sampler_app = typer.Typer(help="The SE(3)-diffusion grasp sampler.", no_args_is_help=True)
+MAX_OVERSAMPLE_OPTION = typer.Option(MAX_OVERSAMPLE, "--max-oversample", min=1, help="Draws per grasp at most: where few "
+                                     "draws are clear of the object, more are drawn, up to this many a grasp.")
 
 
 def _load(checkpoint: str):
@@ -109,8 +111,7 @@ def sample(
     n: int = typer.Option(100, "-n", min=1),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the grasps as (n, 4, 4) .npy."),
     seed: int = typer.Option(0, "--seed"),
-    max_oversample: int = typer.Option(MAX_OVERSAMPLE, "--max-oversample", min=1, help="Draws per grasp at most: where "
-                                       "few draws are clear of the object, more are drawn, up to this many a grasp."),
+    max_oversample: int = MAX_OVERSAMPLE_OPTION,
 ) -> None:
     """Sample grasps for one mesh."""
     import time
@@ -151,8 +152,7 @@ def evaluate(
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write the figures as JSON."),
     discriminator: Optional[Path] = typer.Option(None, "--discriminator", help="Rank the oversampled grasps by this "
                                                  "discriminator (sampler train-discriminator) instead of the energy."),
-    max_oversample: int = typer.Option(MAX_OVERSAMPLE, "--max-oversample", min=1, help="Draws per grasp at most: where "
-                                       "few draws are clear of the object, more are drawn, up to this many a grasp."),
+    max_oversample: int = MAX_OVERSAMPLE_OPTION,
 ) -> None:
     """Sample for each object, score every grasp with the annotator's collision check and
     MuJoCo trial, and compare with the analytic candidates and random poses."""

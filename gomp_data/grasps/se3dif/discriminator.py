@@ -12,10 +12,10 @@ Training examples are the samples of a build whose grasps came from the sampler 
 se3dif`), labelled by the annotator (FCL against the hulls, then the trial). The ranking it
 serves comes after a collision check (`sample._ranked`: the cloud's, or the hulls' in a build),
 so its examples are the samples the cloud check passes, a hull collision it misses counting as
-a failure. They should be the
-sampler's raw draws, what the ranking sees: a build's samples are what the energy kept, and a
-discriminator trained on those alone never saw the draws the energy turns away. A build from a
-copy of the sampler checkpoint with `oversample` 1 keeps every draw (runs/sampler-family/). Objects and
+a failure. They should be the sampler's raw draws, what the ranking sees: a build's samples are
+what the energy kept, and a discriminator trained on those alone never saw the draws the energy
+turns away. A build from a copy of the sampler checkpoint with `oversample` 1 keeps every draw
+(runs/sampler-family/). Objects and
 sides come from the build's split; batches take successes and failures in equal numbers; a
 half turn about the approach axis (the same grasp: the fingers are alike) augments them.
 """
