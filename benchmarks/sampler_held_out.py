@@ -7,8 +7,8 @@ Each `--report NAME=FILE` is one eval run (the same objects, 100 grasps an objec
 the analytic annotator found fewer than `--min-successes` successful grasps (20, as `sampler
 train` and issue 4's evaluation require) have no set to cover and are left out of every mean,
 named in the output. Prints JSON: per report, the means over objects of success, collision-free
-rate, coverage and the analytic collision-free success; per family; and overall; with the
-sampling rate of the run.
+rate, coverage and the analytic collision-free success, with the sampling rate of those objects
+(grasps over sampling seconds); per side of the split, per family, and overall.
 """
 
 from __future__ import annotations
@@ -28,7 +28,9 @@ def analytic_successes(row: dict) -> int:
 
 
 def means(rows: list[dict]) -> dict:
-    return {"objects": len(rows), **{k: round(float(np.nanmean([r[k] for r in rows])), 3) for k in KEYS}}
+    rate = sum(r["samples"] for r in rows) / sum(r["sampling_seconds"] for r in rows)
+    return {"objects": len(rows), **{k: round(float(np.nanmean([r[k] for r in rows])), 3) for k in KEYS},
+            "grasps_per_second": round(rate, 1)}
 
 
 def main() -> None:
