@@ -153,6 +153,8 @@ def evaluate(
     discriminator: Optional[Path] = typer.Option(None, "--discriminator", help="Rank the oversampled grasps by this "
                                                  "discriminator (sampler train-discriminator) instead of the energy."),
     max_oversample: int = MAX_OVERSAMPLE_OPTION,
+    sample_seed: Optional[int] = typer.Option(None, "--sample-seed", help="Seed of the sampling and the trials' "
+                                              "random poses (default: --seed), to measure the spread of the figures."),
 ) -> None:
     """Sample for each object, score every grasp with the annotator's collision check and
     MuJoCo trial, and compare with the analytic candidates and random poses."""
@@ -192,7 +194,8 @@ def evaluate(
         task = bar.add_task("objects", total=len(ready))
         for object_id in ready:
             try:
-                rows.append(evaluate_object(net, out, object_id, n, seed, discriminator=ranker, max_oversample=max_oversample))
+                rows.append(evaluate_object(net, out, object_id, n, seed if sample_seed is None else sample_seed,
+                                            discriminator=ranker, max_oversample=max_oversample))
             except GompDataError as e:
                 raise usage_error(str(e))
             bar.advance(task)

@@ -4,8 +4,10 @@ the grasps stage, on real meshes and the committed compact checkpoint."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from gomp_data.grasps.se3dif.evaluate import coverage, emd
 from gomp_data.grasps.se3dif.lie import perturb, random_rotations, so3_exp
 from gomp_data.files import sha256_file
-from gomp_data.grasps.se3dif.model import CONFIGS, GraspDiffusionField, gripper_points, parameter_count
+from gomp_data.grasps.se3dif.model import CONFIGS, SAMPLING_FIELDS, GraspDiffusionField, gripper_points, parameter_count
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT = ROOT / "models" / "se3dif-compact.pt"
@@ -59,7 +61,7 @@ def test_configurations_and_gripper_points():
     assert CONFIGS["paper"].sampling_steps + 1 == 240
     assert parameter_count(GraspDiffusionField(CONFIGS["compact"])) < 0.2 * parameter_count(GraspDiffusionField(CONFIGS["paper"]))
     narrow, compact = CONFIGS["narrow"].to_dict(), CONFIGS["compact"].to_dict()
-    assert {k for k in compact if narrow[k] != compact[k]} == {"name", "decoder"}  # the decoder's width alone
+    assert {k for k in compact if narrow[k] != compact[k]} - set(SAMPLING_FIELDS) == {"name", "decoder"}  # the decoder's width alone
 
 
 def test_coverage_and_emd_see_a_collapsed_sampler():
@@ -160,7 +162,7 @@ def test_trained_checkpoint_samples_succeed_far_more_often_than_an_untrained_mod
 
 def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones_come_first(ycb_assets):
     from gomp_data.grasps.se3dif.data import surface_cloud
-    from gomp_data.grasps.se3dif.sample import CHOICE, encoded, energies, sample_grasps
+    from gomp_data.grasps.se3dif.sample import encoded, energies, sample_grasps
     from gomp_data.grasps.se3dif.train import load
     from gomp_data.sim import SimObject
 
@@ -192,10 +194,11 @@ def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones
     kept, drawn, flags = run(0.6)
     assert len(rounds) == 1  # by default, k·n draws whatever their collisions
     kept, drawn, flags = run(0.6, max_oversample=4 * k)
+    choice = net.config.choice
     clear = int(np.count_nonzero(~rounds[0][1]))
-    assert clear < CHOICE * n and len(rounds) >= 2
-    assert len(rounds[1][0]) == max(n, -(-(CHOICE * n - clear) * k * n // clear)) < k * n  # sized by the clear share
-    assert np.count_nonzero(~flags) >= CHOICE * n > np.count_nonzero(~flags[:-len(rounds[-1][0])])  # stops once enough
+    assert clear < choice * n and len(rounds) >= 2
+    assert len(rounds[1][0]) == max(n, math.ceil((choice * n - clear) * k * n / clear)) < k * n  # sized by the clear share
+    assert np.count_nonzero(~flags) >= choice * n > np.count_nonzero(~flags[:-len(rounds[-1][0])])  # stops once enough
     assert not flags[indices(kept, drawn)].any()  # only clear draws kept
     clear_energy = energies(net, shape, centre, drawn[~flags])
     assert np.isin(indices(kept, drawn), np.flatnonzero(~flags)[np.argsort(clear_energy)[:n]]).all()  # the lowest energies
@@ -207,6 +210,9 @@ def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones
     assert 0 < np.count_nonzero(~flags) < n and np.isin(np.flatnonzero(~flags), indices(kept, drawn)).all()  # every clear one
     run(0.0, max_oversample=1)
     assert [len(T) for T, _ in rounds] == [n]  # at most means at most
+    net.config = replace(net.config, choice=3.0)  # a configuration asking for more choice draws on for it
+    _, _, flags = run(0.5, max_oversample=4 * k)
+    assert np.count_nonzero(~flags) >= 3 * n > np.count_nonzero(~flags[:-len(rounds[-1][0])]) and len(rounds) >= 2
 
 
 def test_the_cloud_collision_check_agrees_with_the_annotators_fcl_check(ycb_assets):
@@ -266,3 +272,10 @@ def test_cli_eval_writes_the_figures(tmp_path):
                 "random_success_rate"):
         assert np.isfinite(figures[key]), key
     assert [o["object_id"] for o in figures["objects"]] == ["soda_can"] and figures["objects"][0]["samples"] == 24
+    reseeded = tmp_path / "reseeded.json"
+    run = cli("sampler", "eval", "--checkpoint", str(CHECKPOINT), "--objects", "primitives", "--only", "soda_can",
+              "--out", str(tmp_path / "build"), "-n", "24", "--json", str(reseeded), "--workers", "1", "--sample-seed", "1")
+    assert run.returncode == 0, run.stdout + run.stderr
+    again = json.loads(reseeded.read_text())
+    assert again["analytic_success_rate"] == figures["analytic_success_rate"]  # the same build's labels
+    assert again["emd"] != figures["emd"]  # other draws

@@ -76,6 +76,11 @@ class SamplerConfig:
     """Grasps sampled per grasp returned, the best ones kept (clear of the cloud, then lowest
     energy: `sample`). For the same cost, 10 steps × 4 doubled the trial success of 40 steps × 1
     (5,000-step checkpoint, energy ranking alone, BENCHMARKS.md)."""
+    choice: float = 2.0
+    """Clear draws per grasp kept that extra rounds of drawing aim for (`sample`): with as many
+    clear draws as grasps kept, the ranking has no choice. Compact, 8 draws a grasp at most, on the
+    42 held-out procedural objects: 86.0% trial success at 1.5, 87.9% at 2 (96 and 94 grasps/s);
+    more choice costs draws wherever fewer are clear (BENCHMARKS.md, issue 20)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -89,18 +94,20 @@ class SamplerConfig:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
-SAMPLING_FIELDS = ("sampling_steps", "oversample")
+SAMPLING_FIELDS = ("sampling_steps", "oversample", "choice")
 
 CONFIGS = {
     "compact": SamplerConfig(),
     "paper": replace(SamplerConfig(), name="paper", encoder=(128, 256, 512), latent=512, decoder=(512, 512, 512), feature=32,
                      energy=(1024, 512, 256), time_features=32, sampling_steps=239, oversample=1),
-    "narrow": replace(SamplerConfig(), name="narrow", decoder=(128, 128)),
+    "narrow": replace(SamplerConfig(), name="narrow", decoder=(128, 128), sampling_steps=9, choice=2.5),
 }
 """compact trains and samples on a 2-core CPU; paper is about SE(3)-DiF's size (2.9M parameters,
 240 gradient evaluations per grasp), for a GPU; narrow is compact with its decoder half as wide:
 the decoder runs at the 30 gripper points of every grasp and is most of the sampling's cost, so
-narrow samples 1.7× as fast on 2 cores (0.57 s against 0.97 s for 100 grasps from 400 draws)."""
+narrow samples 1.7× as fast on 2 cores (0.57 s against 0.97 s for 100 grasps from 400 draws);
+it spends some of that on more choice and one step less (2.5 clear draws a grasp, 9 steps), its
+best trade of success for speed at ≥ 100 grasps/s on the held-out sets (BENCHMARKS.md, issue 20)."""
 
 
 def mlp(sizes: tuple[int, ...]) -> nn.Sequential:

@@ -13,10 +13,11 @@ is clear of the object, then by energy at σ_min, or by a discriminator's score 
 ranks collisions poorly (it never saw a colliding grasp in training), and a grasp that collides
 is a failure whatever its energy. Clear means clear of the object's hulls by the annotator's own
 FCL test where the caller knows them (the build does), else clear of its cloud. Where fewer than
-CHOICE·n of the draws are clear, more are drawn (as many as the clear share so far says are
-needed, k·n at most a round), up to `max_oversample`·n in all: on shapes unlike the training set
-most draws can collide (a thin-walled bin: 7 in 8), and the ranking needs clear draws to choose
-among (BENCHMARKS.md, issue 20); objects with enough of them cost no more.
+`choice`·n of the draws are clear (a configuration's setting, 2 by default), more are drawn (as
+many as the clear share so far says are needed, k·n at most a round), up to `max_oversample`·n in
+all: on shapes unlike the training set most draws can collide (a thin-walled bin: 7 in 8), and the
+ranking needs clear draws to choose among (BENCHMARKS.md, issue 20); objects with enough of them
+cost no more.
 """
 
 from __future__ import annotations
@@ -35,12 +36,6 @@ from gomp_data.grasps.se3dif.model import GraspDiffusionField, Shape
 from gomp_data.gripper import collision_boxes
 
 
-CHOICE = 2
-"""Clear draws per grasp kept that extra rounds of drawing aim for: with as many clear draws as
-grasps kept, the ranking has no choice. On the 42 held-out procedural objects, 8 draws a grasp
-at most: 86.0% trial success at 1.5n, 87.9% at 2n (96 and 94 grasps/s; BENCHMARKS.md, issue 20)."""
-
-
 def noise_levels(net: GraspDiffusionField) -> torch.Tensor:
     c = net.config
     return torch.logspace(np.log10(c.sigma_max), np.log10(c.sigma_min), c.sampling_steps + 1)
@@ -53,7 +48,7 @@ def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int
     """(n, 4, 4) grasps (object frame, float64) for an object given by its oriented surface
     cloud (N, 6): points (m) and outward normals, as `data.surface_cloud` gives. With the
     configuration's `oversample` k > 1, k·n grasps are drawn (`max_oversample`·n if fewer), more
-    while fewer than CHOICE·n are clear, up to `max_oversample`·n in all (by default k·n), and the
+    while fewer than `choice`·n are clear, up to `max_oversample`·n in all (by default k·n), and the
     best n returned: the clear ones first, then by energy at σ_min or by `discriminator`'s score
     (see the module docstring). `collides` maps grasps (G, 4, 4) to bool (G,); by default, the
     open hand holds a cloud point. A configuration with k = 1 returns its n draws unranked."""
@@ -67,18 +62,19 @@ def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int
     collides = collides or (lambda T: hand_holds_points(T, cloud[:, :3]))
     drawn, hit = np.zeros((0, 4, 4)), np.zeros(0, dtype=bool)
     limit = (max_oversample or k) * n
-    while len(drawn) < limit and (clear := np.count_nonzero(~hit)) < CHOICE * n:
-        more = _langevin(net, shape, centre, _round_size(len(drawn), clear, n, k, limit), generator, batch)
+    choice = net.config.choice
+    while len(drawn) < limit and (clear := np.count_nonzero(~hit)) < choice * n:
+        more = _langevin(net, shape, centre, _round_size(len(drawn), clear, n, k, limit, choice), generator, batch)
         drawn, hit = np.concatenate([drawn, more]), np.concatenate([hit, np.asarray(collides(more), dtype=bool)])
     return _ranked(net, shape, centre, cloud, drawn, hit, n, discriminator, seed)
 
 
-def _round_size(drawn: int, clear: int, n: int, k: int, limit: int) -> int:
+def _round_size(drawn: int, clear: int, n: int, k: int, limit: int, choice: float) -> int:
     """Draws in the next round: k·n first, then as many as the clear share so far says will
-    reach CHOICE·n clear (n at least, k·n at most), within `limit` in all."""
+    reach choice·n clear (n at least, k·n at most), within `limit` in all."""
     if not drawn:
         return min(k * n, limit)  # the first round
-    wanted = math.ceil((CHOICE * n - clear) * drawn / clear) if clear else k * n
+    wanted = math.ceil((choice * n - clear) * drawn / clear) if clear else k * n
     return min(max(wanted, n), k * n, limit - drawn)
 
 
