@@ -8,7 +8,8 @@ the analytic annotator found fewer than `--min-successes` successful grasps (20,
 train` and issue 4's evaluation require) have no set to cover and are left out of every mean,
 named in the output. Prints JSON: per report, the means over objects of success, collision-free
 rate, coverage and the analytic collision-free success, with the sampling rate of those objects
-(grasps over sampling seconds); per side of the split, per family, and overall.
+(grasps over sampling seconds); per side of the split, per family, and overall; and the whole
+run's sampling rate, the objects left out included (`grasps_per_second` at the top of a report).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ def analytic_successes(row: dict) -> int:
 
 
 def means(rows: list[dict]) -> dict:
+    if not rows:
+        return {"objects": 0}
     rate = sum(r["samples"] for r in rows) / sum(r["sampling_seconds"] for r in rows)
     return {"objects": len(rows), **{k: round(float(np.nanmean([r[k] for r in rows])), 3) for k in KEYS},
             "grasps_per_second": round(rate, 1)}
@@ -51,7 +54,7 @@ def main() -> None:
         families = sorted({families_of.get(r["object_id"], r["object_id"]) for r in kept})
         out["reports"][name] = {
             "file": path, "checkpoint": report["checkpoint"], "discriminator": report.get("discriminator"),
-            "grasps_per_second": round(report["grasps_per_second"], 1),
+            "grasps_per_second": round(report["grasps_per_second"], 1),  # the whole run's, left-out objects included
             "left_out": sorted(r["object_id"] for r in report["objects"] if r not in kept),
             "overall": means(kept),
             "sides": {s: means([r for r in kept if side.get(r["object_id"]) == s]) for s in ("validation", "test")

@@ -52,7 +52,7 @@ def train(
     grasps: Path = typer.Option(..., "--grasps", help="A build folder with the grasps stage done (its labels are the data)."),
     out: Path = typer.Option(..., "--out", help="Checkpoint file (.pt); the loss plot goes beside it (.png)."),
     config: str = typer.Option("compact", "--config", help="compact (2-core CPU), narrow (compact, its decoder half "
-                               "as wide: 1.7× the sampling speed) or paper (SE(3)-DiF's size, for a GPU)."),
+                               "as wide: 1.4-1.5× the sampling speed) or paper (SE(3)-DiF's size, for a GPU)."),
     steps: int = typer.Option(6000, "--steps", min=1),
     seed: int = typer.Option(0, "--seed"),
     resume: bool = typer.Option(False, "--resume", help="Continue from --out when it exists."),
@@ -153,8 +153,8 @@ def evaluate(
     discriminator: Optional[Path] = typer.Option(None, "--discriminator", help="Rank the oversampled grasps by this "
                                                  "discriminator (sampler train-discriminator) instead of the energy."),
     max_oversample: int = MAX_OVERSAMPLE_OPTION,
-    sample_seed: Optional[int] = typer.Option(None, "--sample-seed", help="Seed of the sampling and the trials' "
-                                              "random poses (default: --seed), to measure the spread of the figures."),
+    sample_seed: Optional[int] = typer.Option(None, "--sample-seed", help="Seed of the sampling, the object's "
+                                              "cloud and the random poses (default: --seed), to measure the figures' spread."),
 ) -> None:
     """Sample for each object, score every grasp with the annotator's collision check and
     MuJoCo trial, and compare with the analytic candidates and random poses."""
@@ -201,9 +201,15 @@ def evaluate(
             bar.advance(task)
     if not rows:
         raise usage_error("no object could be evaluated")
-    report = {"checkpoint": str(checkpoint), "discriminator": str(discriminator) if discriminator else None,
+    from gomp_data.files import sha256_file
+    from gomp_data.grasps.se3dif.checkpoints import resolve
+    from gomp_data.grasps.se3dif.model import SAMPLING_FIELDS
+
+    report = {"checkpoint": str(checkpoint), "checkpoint_sha256": sha256_file(resolve(checkpoint)),
+              "sampling": {f: getattr(net.config, f) for f in SAMPLING_FIELDS},
+              "discriminator": str(discriminator) if discriminator else None,
               "split": "only" if only else split, "samples_per_object": n, "max_oversample": max_oversample,
-              **summarise(rows), "objects": rows}
+              "seed": seed, "sample_seed": seed if sample_seed is None else sample_seed, **summarise(rows), "objects": rows}
     table = Table(title=f"{Path(checkpoint).name} on {len(rows)} objects ({report['split']})")
     for column in ("object", "success", "collision-free", "coverage", "EMD", "analytic", "analytic (FCL-clear)", "random"):
         table.add_column(column)

@@ -62,6 +62,10 @@ def test_configurations_and_gripper_points():
     assert parameter_count(GraspDiffusionField(CONFIGS["compact"])) < 0.2 * parameter_count(GraspDiffusionField(CONFIGS["paper"]))
     narrow, compact = CONFIGS["narrow"].to_dict(), CONFIGS["compact"].to_dict()
     assert {k for k in compact if narrow[k] != compact[k]} - set(SAMPLING_FIELDS) == {"name", "decoder"}  # the decoder's width alone
+    assert (narrow["sampling_steps"], narrow["choice"], compact["choice"]) == (9, 2.5, 2.0)
+    for bad in (0.0, -1.0, float("nan")):  # no round would be drawn
+        with pytest.raises(ValueError, match="choice"):
+            replace(CONFIGS["compact"], choice=bad)
 
 
 def test_coverage_and_emd_see_a_collapsed_sampler():
@@ -193,6 +197,7 @@ def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones
     assert [len(T) for T, _ in rounds] == [k * n] and kept.shape == (n, 4, 4)  # all clear: one round
     kept, drawn, flags = run(0.6)
     assert len(rounds) == 1  # by default, k·n draws whatever their collisions
+    assert "choice" not in torch.load(CHECKPOINT, weights_only=True)["model"] and net.config.choice == 2.0  # as it sampled
     kept, drawn, flags = run(0.6, max_oversample=4 * k)
     choice = net.config.choice
     clear = int(np.count_nonzero(~rounds[0][1]))
@@ -210,9 +215,9 @@ def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones
     assert 0 < np.count_nonzero(~flags) < n and np.isin(np.flatnonzero(~flags), indices(kept, drawn)).all()  # every clear one
     run(0.0, max_oversample=1)
     assert [len(T) for T, _ in rounds] == [n]  # at most means at most
-    net.config = replace(net.config, choice=3.0)  # a configuration asking for more choice draws on for it
+    net.config = replace(net.config, choice=2.55)  # a configuration asking for more choice draws on for it: 31 of 12
     _, _, flags = run(0.5, max_oversample=4 * k)
-    assert np.count_nonzero(~flags) >= 3 * n > np.count_nonzero(~flags[:-len(rounds[-1][0])]) and len(rounds) >= 2
+    assert np.count_nonzero(~flags) >= 31 > np.count_nonzero(~flags[:-len(rounds[-1][0])]) and len(rounds) >= 2
 
 
 def test_the_cloud_collision_check_agrees_with_the_annotators_fcl_check(ycb_assets):
@@ -279,3 +284,5 @@ def test_cli_eval_writes_the_figures(tmp_path):
     again = json.loads(reseeded.read_text())
     assert again["analytic_success_rate"] == figures["analytic_success_rate"]  # the same build's labels
     assert again["emd"] != figures["emd"]  # other draws
+    assert (figures["sample_seed"], again["sample_seed"], again["seed"]) == (0, 1, 0)  # what made each is recorded
+    assert again["sampling"]["choice"] == 2.0 and again["checkpoint_sha256"] == sha256_file(CHECKPOINT)

@@ -82,6 +82,10 @@ class SamplerConfig:
     42 held-out procedural objects: 86.0% trial success at 1.5, 87.9% at 2 (96 and 94 grasps/s);
     more choice costs draws wherever fewer are clear (BENCHMARKS.md, issue 20)."""
 
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.choice) and self.choice > 0):  # else no round is drawn at all
+            raise ValueError(f"choice {self.choice}: expected a positive number of clear draws a grasp")
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -105,9 +109,10 @@ CONFIGS = {
 """compact trains and samples on a 2-core CPU; paper is about SE(3)-DiF's size (2.9M parameters,
 240 gradient evaluations per grasp), for a GPU; narrow is compact with its decoder half as wide:
 the decoder runs at the 30 gripper points of every grasp and is most of the sampling's cost, so
-narrow samples 1.7× as fast on 2 cores (0.57 s against 0.97 s for 100 grasps from 400 draws);
-it spends some of that on more choice and one step less (2.5 clear draws a grasp, 9 steps), its
-best trade of success for speed at ≥ 100 grasps/s on the held-out sets (BENCHMARKS.md, issue 20)."""
+narrow samples 1.7× as fast on 2 cores at compact's settings (0.57 s against 0.97 s for 100 grasps
+from 400 draws). It spends part of that on more choice for the ranking (2.5 clear draws a grasp)
+and wins a little back with 9 steps: its best trade of success for speed at ≥ 100 grasps/s on the
+held-out sets, 1.4–1.5× compact's speed there (BENCHMARKS.md, issue 20)."""
 
 
 def mlp(sizes: tuple[int, ...]) -> nn.Sequential:

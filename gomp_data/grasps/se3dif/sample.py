@@ -62,20 +62,20 @@ def sample_grasps(net: GraspDiffusionField, cloud: np.ndarray, n: int, seed: int
     collides = collides or (lambda T: hand_holds_points(T, cloud[:, :3]))
     drawn, hit = np.zeros((0, 4, 4)), np.zeros(0, dtype=bool)
     limit = (max_oversample or k) * n
-    choice = net.config.choice
-    while len(drawn) < limit and (clear := np.count_nonzero(~hit)) < choice * n:
-        more = _langevin(net, shape, centre, _round_size(len(drawn), clear, n, k, limit, choice), generator, batch)
+    wanted = math.ceil(net.config.choice * n - 1e-9)  # clear draws to choose among (2.2·25 is 55, not 55.000…01)
+    while len(drawn) < limit and (clear := np.count_nonzero(~hit)) < wanted:
+        more = _langevin(net, shape, centre, _round_size(len(drawn), clear, n, k, limit, wanted), generator, batch)
         drawn, hit = np.concatenate([drawn, more]), np.concatenate([hit, np.asarray(collides(more), dtype=bool)])
     return _ranked(net, shape, centre, cloud, drawn, hit, n, discriminator, seed)
 
 
-def _round_size(drawn: int, clear: int, n: int, k: int, limit: int, choice: float) -> int:
+def _round_size(drawn: int, clear: int, n: int, k: int, limit: int, wanted: int) -> int:
     """Draws in the next round: k·n first, then as many as the clear share so far says will
-    reach choice·n clear (n at least, k·n at most), within `limit` in all."""
+    reach `wanted` clear (n at least, k·n at most), within `limit` in all."""
     if not drawn:
         return min(k * n, limit)  # the first round
-    wanted = math.ceil((choice * n - clear) * drawn / clear) if clear else k * n
-    return min(max(wanted, n), k * n, limit - drawn)
+    more = math.ceil((wanted - clear) * drawn / clear) if clear else k * n
+    return min(max(more, n), k * n, limit - drawn)
 
 
 def _langevin(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, n: int, generator: torch.Generator,

@@ -161,7 +161,10 @@ def train(build: Path, out: Path, config: TrainConfig = TrainConfig(), model: Sa
     start = 0
     if resume and Path(out).is_file():
         state = torch.load(out, weights_only=True)
-        trained = SamplerConfig.from_dict(state["model"]).architecture()
+        try:
+            trained = SamplerConfig.from_dict(state["model"]).architecture()
+        except (TypeError, ValueError) as e:  # a key this version does not know, or a value it refuses
+            raise ConfigError(f"{out}: its model configuration cannot be read ({e}); cannot resume from it") from e
         if state["data"] != meta["data"] or trained != model.architecture():
             raise ConfigError(f"{out}: trained on other data or another model configuration; cannot resume from it")
         average.load_state_dict(state["state_dict"])
