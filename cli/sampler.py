@@ -189,27 +189,27 @@ def evaluate(
         if not o.ok:
             reason = o.stopped_at.error["message"] if o.stopped_at else "not built"
             err_console.print(f"[yellow]skipped[/] {o.object_id}: {escape(reason)}")
+    sampling_seed = seed if sample_seed is None else sample_seed
     rows = []
     with progress() as bar:
         task = bar.add_task("objects", total=len(ready))
         for object_id in ready:
             try:
-                rows.append(evaluate_object(net, out, object_id, n, seed if sample_seed is None else sample_seed,
-                                            discriminator=ranker, max_oversample=max_oversample))
+                rows.append(evaluate_object(net, out, object_id, n, sampling_seed, discriminator=ranker,
+                                            max_oversample=max_oversample))
             except GompDataError as e:
                 raise usage_error(str(e))
             bar.advance(task)
     if not rows:
         raise usage_error("no object could be evaluated")
-    from gomp_data.files import sha256_file
-    from gomp_data.grasps.se3dif.checkpoints import resolve
+    from gomp_data.grasps.se3dif.checkpoints import checkpoint_params
     from gomp_data.grasps.se3dif.model import SAMPLING_FIELDS
 
-    report = {"checkpoint": str(checkpoint), "checkpoint_sha256": sha256_file(resolve(checkpoint)),
+    report = {"checkpoint": str(checkpoint), "checkpoint_sha256": checkpoint_params(checkpoint, check=False)["checkpoint_sha256"],
               "sampling": {f: getattr(net.config, f) for f in SAMPLING_FIELDS},
               "discriminator": str(discriminator) if discriminator else None,
               "split": "only" if only else split, "samples_per_object": n, "max_oversample": max_oversample,
-              "seed": seed, "sample_seed": seed if sample_seed is None else sample_seed, **summarise(rows), "objects": rows}
+              "seed": seed, "sample_seed": sampling_seed, **summarise(rows), "objects": rows}
     table = Table(title=f"{Path(checkpoint).name} on {len(rows)} objects ({report['split']})")
     for column in ("object", "success", "collision-free", "coverage", "EMD", "analytic", "analytic (FCL-clear)", "random"):
         table.add_column(column)

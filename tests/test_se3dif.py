@@ -215,7 +215,7 @@ def test_more_rounds_are_drawn_only_where_few_draws_are_clear_and_the_clear_ones
     assert 0 < np.count_nonzero(~flags) < n and np.isin(np.flatnonzero(~flags), indices(kept, drawn)).all()  # every clear one
     run(0.0, max_oversample=1)
     assert [len(T) for T, _ in rounds] == [n]  # at most means at most
-    net.config = replace(net.config, choice=2.55)  # a configuration asking for more choice draws on for it: 31 of 12
+    net.config = replace(net.config, choice=2.55)  # a configuration asking for more choice draws on: 31 clear for 12 kept
     _, _, flags = run(0.5, max_oversample=4 * k)
     assert np.count_nonzero(~flags) >= 31 > np.count_nonzero(~flags[:-len(rounds[-1][0])]) and len(rounds) >= 2
 
