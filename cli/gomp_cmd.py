@@ -49,6 +49,9 @@ def train(
     max_rise: float = typer.Option(None, "--max-rise", min=0.0,
                                    help="teacher: keep only starts with a reference whose centre of mass is at most this "
                                         "much higher (m): reachable by pushing and toppling; default every start."),
+    symmetric: bool = typer.Option(False, "--symmetric",
+                                   help="teacher: references closed under each object's rotational symmetries (a cup "
+                                        "turned about its axis is the same state); default the references as built."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
     seed: int = typer.Option(0, "--seed"),
@@ -59,7 +62,7 @@ def train(
     if task == "teacher":
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
-                                                     "episode_steps": episode_steps})
+                                                     "episode_steps": episode_steps, "symmetric": symmetric})
     elif task == "student":
         _train_student(sets, out, teacher, envs, iterations, resume, seed)
     else:
@@ -169,6 +172,9 @@ def eval_(
     max_rise: float = typer.Option(None, "--max-rise", min=0.0,
                                    help="teacher: only starts with a reference at most this much higher (m); default every "
                                         "non-graspable start, whatever the training kept."),
+    symmetric: bool = typer.Option(None, "--symmetric/--strict",
+                                   help="teacher: success up to each object's rotational symmetries, or against the "
+                                        "references as built; default as the policy trained."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Evaluate a trained network on a build's objects: the field's transition signal at rest
@@ -180,7 +186,8 @@ def eval_(
         _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed)
     elif task == "teacher":
         _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,
-                      _robot(robot, robot_site) | {"max_rise": max_rise})
+                      _robot(robot, robot_site) | {"max_rise": max_rise}
+                      | ({} if symmetric is None else {"symmetric": symmetric}))
     else:
         _eval_field(checkpoint, graspsets, split or "test", out, poses, perturbed, seed)
 

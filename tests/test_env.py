@@ -13,8 +13,9 @@ from tensordict import TensorDict
 from gomp.envs.gomp_env import EnvConfig, GompEnv
 from gomp.envs.initial import InitialParams
 from gomp.field import SUCCESS_BONUS, GraspabilityField, reaching_reward, total_reward
+from gomp.field.symmetry import symmetries
 from gomp_data import shards
-from gomp_data.poses import from_rotation_6d, to_qpos
+from gomp_data.poses import from_rotation_6d, rotation_angle, to_qpos
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
 
 CONFIG = dict(episode_steps=6, initial=InitialParams(drops=32, grasps_tried=8), threads=2)
@@ -309,3 +310,34 @@ def test_the_reach_term_can_measure_to_the_surface(build, monkeypatch, tmp_path)
         env.close()
     with pytest.raises(ValueError, match="reach_to"):
         GompEnv(build, 2, reach_to="hand", **CONFIG)
+
+
+def test_symmetric_references_count_a_half_turned_box_as_its_reference(build, monkeypatch, tmp_path):
+    """With `symmetric`, the box's references come with its half turns (D2: four poses each),
+    every copy's grasp is its reference's grasp in the world at the episode's scale, and the box
+    put on its first reference half-turned ends the episode a success; without, it does not."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    group = symmetries(SimObject(shards.open(str(build)).local_assets("cracker_box")).mesh)
+    assert len(group) == 4
+    ends = {}
+    for symmetric in (False, True):
+        env = GompEnv(build, 2, seed=3, symmetric=symmetric, **CONFIG)
+        try:
+            obj, G = env.objects[0], int(env.field.mask[0].sum())
+            assert G == len(obj.refs) * (4 if symmetric else 1)
+            world = (env.field.refs[0, :G] @ env.ref_grasps[0, :G]).numpy().reshape(len(obj.refs), -1, 4, 4)
+            np.testing.assert_allclose(world, np.broadcast_to(world[:, :1], world.shape), atol=1e-9)
+            turns = group.copy()
+            turns[:, :3, 3] *= env.physics[0].scale  # the symmetry's centre moves with the scaled surface
+            strict = env.field.refs[0, :len(obj.refs)]
+            turned = torch.from_numpy(env.field.refs[0, 0].numpy() @ turns[1:])
+            far = rotation_angle(turned[:, None, :3, :3], strict[None, :, :3, :3]).min(1).values.argmax()
+            scene, data = env.slot[0].scene, env.data[0]
+            data.qpos[scene.qpos:scene.qpos + 7] = to_qpos(turned[far].numpy()[None])[0]  # the turn farthest from all
+            data.qvel[:] = 0.0
+            mujoco.mj_forward(env.models[0], data)
+            _, _, done, _ = env.step(torch.zeros(2, 6))
+            ends[symmetric] = bool(done[0]) and env.episodes[-1]["success"]
+        finally:
+            env.close()
+    assert ends == {False: False, True: True}

@@ -40,6 +40,7 @@ from gomp.field import SUCCESS_BONUS, W_MANIP, W_REACH, GraspabilityField, is_su
 from gomp.envs.observations import WORKSPACE
 from gomp.envs.observer import PartialClouds, surface_sample
 from gomp.field.states import TURN, perturbed_references
+from gomp.field.symmetry import symmetric_references, symmetries
 from gomp_data import shards
 from gomp_data.files import default_cache_dir
 from gomp_data.gripper import TCP_Z
@@ -86,6 +87,10 @@ class EnvConfig:
     this much higher (m; `initial.least_rise`): pushes and topples can reach those, while lifting
     a flat object onto a higher face needs more friction than the contacts have (a book lying
     flat). None keeps every non-graspable start, the task as drawn."""
+    symmetric: bool = False
+    """Close each object's references under its rotational symmetries (`gomp.field.symmetry`):
+    a cup turned about its own axis is the same state, so the field and the success test count it
+    as near the reference it was turned from. False: the references as built (the paper's test)."""
     success_bonus: float = SUCCESS_BONUS
     reach_to: str = "centre"
     """What the reach term measures the hand's distance to: the object's "centre" (its frame's
@@ -154,7 +159,7 @@ class GompEnv(VecEnv):
         self.ik = DiffIK(self.models[0], count=num_envs)
         self.home_q = home_configuration(self.models[0])
         self.pool = ThreadPoolExecutor(self.cfg.threads or os.cpu_count())
-        G = max(len(o.refs) for o in self.objects)
+        G = max(len(o.refs) * len(o.symmetries) for o in self.objects)
         self.field = GraspabilityField(torch.zeros(num_envs, G, 4, 4, dtype=torch.float64),
                                        torch.zeros(num_envs, len(self.objects[0].keypoints), 3, dtype=torch.float64),
                                        torch.ones(num_envs, dtype=torch.float64), torch.zeros(num_envs, G, dtype=torch.bool))
@@ -285,12 +290,10 @@ class GompEnv(VecEnv):
             pose[2, 3] *= physics.scale  # resting height scales with the object about its centre of mass
             obj.scene.place(self.models[i], self.data[i], pose, self.home_q)
             self.ik.reset(self.data[i], i)
-            refs = obj.refs.copy()
-            refs[:, 2, 3] *= physics.scale
+            refs, grasps = obj.references(physics.scale)
             G = len(refs)
             self.field.refs[i, :G], self.field.mask[i] = torch.from_numpy(refs), torch.arange(self.field.mask.shape[1]) < G
-            self.ref_grasps[i, :G] = torch.from_numpy(obj.ref_grasps)
-            self.ref_grasps[i, :G, :3, 3] *= physics.scale  # a grasp in the object frame moves with the scaled surface
+            self.ref_grasps[i, :G] = torch.from_numpy(grasps)
             self.field.keypoints[i] = torch.from_numpy(obj.keypoints * physics.scale)
             self.field.diagonal[i] = obj.diagonal * physics.scale
             self.points[i] = obj.points * physics.scale
@@ -311,7 +314,7 @@ class GompEnv(VecEnv):
         if self.cfg.starts == "non-graspable" or (self.cfg.starts == "mixed" and self.rng.random() < 0.5):
             return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy(), "non-graspable"
         candidates = torch.from_numpy(perturbed_references(obj.refs, PERTURBED_DRAWS, self.rng, self.cfg.perturbation))
-        refs = torch.from_numpy(obj.refs)[None].expand(len(candidates), -1, -1, -1)
+        refs = torch.from_numpy(obj.references()[0])[None].expand(len(candidates), -1, -1, -1)
         at_rest = torch.zeros(len(candidates))
         near = is_success(candidates, refs, at_rest, at_rest)  # already within the tolerances of a reference
         return candidates[int(torch.argmin(near.int()))].numpy().copy(), "perturbed"
@@ -366,11 +369,23 @@ class _Object:
         if cfg.max_rise is not None:
             self.initial = within_rise(self.initial, self.refs, obj.mesh.center_mass, cfg.max_rise)
         self.ref_grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)
+        self.symmetries = symmetries(obj.mesh) if cfg.symmetric else np.eye(4)[None]
+        """The object's rotational symmetries (`EnvConfig.symmetric`), or the identity alone."""
         self.keypoints = np.asarray(record["keypoints"], dtype=np.float64)
         self.diagonal = float(np.linalg.norm(np.asarray(record["bbox_max"], dtype=np.float64) - record["bbox_min"]))
         self.points = np.asarray(record["observation_points"], dtype=np.float64)
         self.surface = surface_sample(obj.mesh)
         """The dense surface sample and normals the partial-cloud observer projects."""
+
+    def references(self, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """The references and their grasps (object frame) of the object at `scale`, closed under
+        its symmetries: the scaled object rests as much higher as its centre of mass is, and a
+        grasp and a symmetry's centre in the object frame move with the scaled surface."""
+        refs, grasps, group = self.refs.copy(), self.ref_grasps.copy(), self.symmetries.copy()
+        refs[:, 2, 3] *= scale
+        grasps[:, :3, 3] *= scale
+        group[:, :3, 3] *= scale
+        return symmetric_references(refs, grasps, group)
 
 
 def home_configuration(model: mujoco.MjModel) -> np.ndarray:

@@ -157,7 +157,7 @@ def train(sets: GraspSets, out: Path, config: TeacherConfig = TeacherConfig(), r
 def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resume: bool,
            progress: Callable[[int, dict], None] | None, env_config: dict) -> list[dict]:
     meta = {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
-            "env": {k: env_config[k] for k in ("robot", "robot_site") if k in env_config},
+            "env": {k: env_config[k] for k in ("robot", "robot_site", "symmetric") if k in env_config},
             **training_starts(env_config), "split": sets.split().to_dict(),
             "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
             "shards": {s["path"]: s["sha256"] for s in sets.shards}}

@@ -62,7 +62,7 @@ def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConf
     unstable = [e for e in episodes if e["unstable"]]
     episodes = [e for e in episodes if not e["unstable"]]
     report = {"checkpoint_iteration": policy["iteration"], "graspsets": sets.url, "control_period_s": env.cfg.control_period,
-              "max_rise": env.cfg.max_rise,
+              "max_rise": env.cfg.max_rise, "symmetric": env.cfg.symmetric,
               "episodes_per_object": config.episodes, "left_out": left_out, "unstable_episodes": unstable,
               "overall": summary(episodes, env.cfg.control_period),
               "seen": summary([e for e in episodes if e["object_id"] in seen], env.cfg.control_period),
