@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import torch
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from gomp.envs.gomp_env import EnvConfig, GompEnv
-from gomp.envs.initial import InitialParams
-from gomp.field import SUCCESS_BONUS, GraspabilityField, reaching_reward, total_reward
+from gomp.envs.initial import InitialParams, InitialStates, outside
+from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, total_reward
 from gomp.field.symmetry import symmetries
 from gomp_data import shards
 from gomp_data.poses import from_rotation_6d, rotation_angle, to_qpos
@@ -325,6 +326,10 @@ def test_symmetric_references_count_a_half_turned_box_as_its_reference(build, mo
         try:
             obj, G = env.objects[0], int(env.field.mask[0].sum())
             assert G == len(obj.refs) * (4 if symmetric else 1)
+            starts = torch.from_numpy(obj.initial.T_world_obj)
+            still = torch.zeros(len(starts), dtype=starts.dtype)
+            closed = torch.from_numpy(obj.references()[0])[None].expand(len(starts), -1, -1, -1)
+            assert len(starts) and not is_success(starts, closed, still, still).any()  # no start is already a success
             world = (env.field.refs[0, :G] @ env.ref_grasps[0, :G]).numpy().reshape(len(obj.refs), -1, 4, 4)
             np.testing.assert_allclose(world, np.broadcast_to(world[:, :1], world.shape), atol=1e-9)
             turns = group.copy()
@@ -341,3 +346,15 @@ def test_symmetric_references_count_a_half_turned_box_as_its_reference(build, mo
         finally:
             env.close()
     assert ends == {False: False, True: True}
+
+
+def test_starts_already_at_a_reference_are_left_out():
+    """A start within 5 cm and 15° of a reference would end its episode a success at once."""
+    refs = np.tile(np.eye(4), (2, 1, 1))
+    refs[1, :3, 3] = (0.5, 0.0, 0.03)
+    near, far = refs[1].copy(), refs[1].copy()
+    near[:3, 3] += (0.03, 0.0, 0.0)  # 3 cm aside, unturned
+    far[:3, :3] = Rotation.from_euler("x", 40, degrees=True).as_matrix()
+    kept = outside(InitialStates(np.stack([near, far]), np.array([0.1, 0.9]), 5), refs)
+    np.testing.assert_array_equal(kept.T_world_obj, far[None])
+    assert kept.dbar.tolist() == [0.9] and kept.resting == 5

@@ -33,7 +33,7 @@ from tensordict import TensorDict
 from rsl_rl.env import VecEnv
 
 from gomp.envs.ik import DiffIK
-from gomp.envs.initial import InitialParams, cached, within_rise
+from gomp.envs.initial import InitialParams, cached, outside, within_rise
 from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
 from gomp.field import SUCCESS_BONUS, W_MANIP, W_REACH, GraspabilityField, is_success, reaching_reward, total_reward
@@ -371,6 +371,7 @@ class _Object:
         self.ref_grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)
         self.symmetries = symmetries(obj.mesh) if cfg.symmetric else np.eye(4)[None]
         """The object's rotational symmetries (`EnvConfig.symmetric`), or the identity alone."""
+        self.initial = outside(self.initial, self.references()[0])
         self.keypoints = np.asarray(record["keypoints"], dtype=np.float64)
         self.diagonal = float(np.linalg.norm(np.asarray(record["bbox_max"], dtype=np.float64) - record["bbox_min"]))
         self.points = np.asarray(record["observation_points"], dtype=np.float64)

@@ -16,7 +16,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from gomp.field import is_success
 from gomp.field.states import WORKSPACE_XY, label
 from gomp_data.files import atomic_path, canonical_json, sha256_file
 from gomp_data.sim import RegraspParams, Settler, SimObject, TopDownRegrasp
@@ -90,3 +92,16 @@ def cached(record: dict, obj: SimObject, params: InitialParams, regrasp: Regrasp
     with atomic_path(path, suffix=".npz") as partial:
         np.savez(partial, T_world_obj=states.T_world_obj, dbar=states.dbar, resting=states.resting)
     return states
+
+
+def outside(states: InitialStates, refs: np.ndarray) -> InitialStates:
+    """The starts not already within the success tolerances of a reference (G, 4, 4): the top-down
+    trial decides graspability with the grasps it tried, and a start it calls non-graspable can
+    still lie within 5 cm and 15° of a reference (of a symmetric copy, mostly: a marker lying
+    turned about its own axis), which would end its episode a success at the first step."""
+    if not len(states.T_world_obj):
+        return states
+    poses = torch.from_numpy(states.T_world_obj)
+    still = torch.zeros(len(poses), dtype=poses.dtype)
+    near = is_success(poses, torch.from_numpy(refs)[None].expand(len(poses), -1, -1, -1), still, still).numpy()
+    return InitialStates(states.T_world_obj[~near], states.dbar[~near], states.resting)
