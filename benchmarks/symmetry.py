@@ -2,9 +2,10 @@
 
     .venv/bin/python benchmarks/symmetry.py --graspsets OUT [--objects a,b] [--max-rise M] [--json FILE]
 
-Per object: the symmetries found (their count; round axes count 18 turns), the fit of the
-primary axis's turns (the excess 95th-percentile nearest-neighbour distance as a share of the
-diagonal, against `TOLERANCE`), the seconds the search took, and, from its non-graspable starts,
+Per object: the symmetries found (their count; a round axis counts 18 turns), the fit of turns
+about the best quarter-turn axis the search found (the excess 95th-percentile nearest-neighbour
+distance as a share of the diagonal, against `TOLERANCE`; a duplo's symmetry is a half turn about
+another axis), the seconds the search took, and, from its non-graspable starts,
 the median turn to the nearest reference with the references as built and closed under the
 symmetries (a turn the success test allows 15° of).
 """
@@ -54,13 +55,13 @@ def main() -> None:
         obj = _Object(sets, object_id, EnvConfig(symmetric=True, max_rise=args.max_rise), regrasp)
         starts = obj.initial.T_world_obj
         row = {"object_id": object_id, "symmetries": len(group), "seconds": seconds,
-               "primary_axis_fit": {str(a): fit(axis, a) for a in ANGLES}, "starts": len(starts)}
+               "quarter_turn_axis_fit": {str(a): fit(axis, a) for a in ANGLES}, "starts": len(starts)}
         if len(starts):
             row |= {"median_turn_deg_built": float(np.median(nearest_turn(starts, obj.refs))),
                     "median_turn_deg_symmetric": float(np.median(nearest_turn(starts, obj.references()[0])))}
         rows.append(row)
         print(f"{object_id:22s} {len(group):3d} symmetries  {seconds:4.1f} s  fit "
-              + " ".join(f"{a:.0f}°:{f:.4f}" for a, f in zip(ANGLES, row["primary_axis_fit"].values()))
+              + " ".join(f"{a:.0f}°:{f:.4f}" for a, f in zip(ANGLES, row["quarter_turn_axis_fit"].values()))
               + (f"  starts {len(starts)}: nearest turn {row['median_turn_deg_built']:.0f}° → "
                  f"{row['median_turn_deg_symmetric']:.0f}°" if len(starts) else "  no starts"), flush=True)
     if args.json:
