@@ -52,7 +52,7 @@ def main() -> None:
         seconds = time.perf_counter() - start
         fit = _Fit(mesh, 0)
         axis = _candidate_axes(fit)[0]
-        obj = _Object(sets, object_id, EnvConfig(symmetric=True, max_rise=args.max_rise), regrasp)
+        obj = _Object(sets, object_id, EnvConfig(symmetric=True, max_rise=args.max_rise), regrasp)  # searches again
         starts = obj.initial.T_world_obj
         row = {"object_id": object_id, "symmetries": len(group), "seconds": seconds,
                "quarter_turn_axis_fit": {str(a): fit(axis, a) for a in ANGLES}, "starts": len(starts)}

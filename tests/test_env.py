@@ -332,6 +332,11 @@ def test_symmetric_references_count_a_half_turned_box_as_its_reference(build, mo
             assert len(starts) and not is_success(starts, closed, still, still).any()  # no start is already a success
             world = (env.field.refs[0, :G] @ env.ref_grasps[0, :G]).numpy().reshape(len(obj.refs), -1, 4, 4)
             np.testing.assert_allclose(world, np.broadcast_to(world[:, :1], world.shape), atol=1e-9)
+            surface = obj.surface[0] * env.physics[0].scale  # the dense sample at the episode's scale, object frame
+            placed = cKDTree(surface @ env.field.refs[0, 0, :3, :3].numpy().T + env.field.refs[0, 0, :3, 3].numpy())
+            for copy in env.field.refs[0, :G].numpy().reshape(len(obj.refs), -1, 4, 4)[0]:
+                moved = surface @ copy[:3, :3].T + copy[:3, 3]
+                assert placed.query(moved)[0].mean() < 0.005  # each copy puts the surface where the reference does
             turns = group.copy()
             turns[:, :3, 3] *= env.physics[0].scale  # the symmetry's centre moves with the scaled surface
             strict = env.field.refs[0, :len(obj.refs)]

@@ -144,6 +144,7 @@ class GompEnv(VecEnv):
         self.objects = [o for o in candidates if len(o.initial.T_world_obj)]
         self.left_out = {o.object_id: f"none of its {o.initial.resting} resting poses is non-graspable"
                          + ("" if self.cfg.max_rise is None else f" with a reference at most {self.cfg.max_rise} m higher")
+                         + " and outside the success tolerances of every reference"
                          for o in candidates if not len(o.initial.T_world_obj)}
         """Objects with nothing to start from (graspable however they land), with the reason."""
         if not self.objects:

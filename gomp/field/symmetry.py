@@ -8,9 +8,9 @@ within 15° of a reference's angle about its own axis, which no push can tell ap
 pushes can achieve (a round wall gives a push almost no torque). So the graspable set of a
 symmetric object is its references moved by each symmetry: same keypoints, more references.
 
-The symmetries are found from the object's surface. A turn about an axis through the centroid of
-an area-uniform surface sample is a symmetry when the turned sample lies on the surface about as
-closely as a second, independent sample does (`TOLERANCE`). Candidate axes are the directions
+The symmetries are found from the object's surface. A turn about an axis through the surface's
+area-weighted centroid is a symmetry when an area-uniform surface sample, turned, lies on the
+surface about as closely as a second, independent sample does (`TOLERANCE`). Candidate axes are the directions
 where a half turn fits best (every axis of even order, a round one included, passes a half turn),
 searched over the sphere and refined; principal axes of inertia will not do, since a squat cup's
 three moments are nearly equal and leave its eigenvectors 10–20° off its axis. The axis of
@@ -32,9 +32,10 @@ from gomp_data.poses import rotation_angle
 SAMPLES = 3000
 """Surface samples compared (two independent sets)."""
 TOLERANCE = 0.007
-"""A turned sample may lie this much farther (mean nearest-neighbour distance, as a share of the
-bounding-box diagonal) from the second sample than the unturned one does (BENCHMARKS.md,
-issue 18, "Symmetric objects": what passes and fails among YCB objects)."""
+"""A turned sample may lie this much farther (the `QUANTILE` of its nearest-neighbour distances,
+as a share of the bounding-box diagonal) from the second sample than the unturned one does. The
+scanned YCB cups' worst turn is 0.67% (cup e at 133° and 180°): the margin is on their side
+(BENCHMARKS.md, issue 18, "Symmetric objects": what passes and fails)."""
 QUANTILE = 0.95
 """The nearest-neighbour distance compared is this quantile, not the mean: a mug's handle is a
 few per cent of its surface, and a turn that moves only it hardly moves the mean."""
@@ -48,21 +49,21 @@ SEPARATION = 20.0
 ORDERS = (6, 4, 3, 2)
 """Discrete orders tried about an axis after the continuous test fails (largest first)."""
 CONTINUOUS_TEST = (23.0, 47.0, 90.0, 133.0)
-"""Angles (degrees) that must all pass for an axis to count as round: none is a multiple of
-360/n for a small n, so a discrete symmetry does not pass them."""
+"""Angles (degrees) that must all pass for an axis to count as round: 23° and 47° are no small
+order's turns, so an axis of discrete symmetry fails them."""
 CONTINUOUS_STEP = 20.0
 """A round axis's turns (degrees): every angle is within 10° of one, which leaves 5° of the
 success test's 15° for the rest of the pose."""
 
 
 class _Fit:
-    """How well a turned surface sample lies on the surface: the excess mean nearest-neighbour
+    """How well a turned surface sample lies on the surface: the excess `QUANTILE` nearest-neighbour
     distance over an independent sample's, as a share of the bounding-box diagonal."""
 
     def __init__(self, mesh: trimesh.Trimesh, seed: int) -> None:
         self.points = trimesh.sample.sample_surface(mesh, SAMPLES, seed=seed)[0]
         self.other = cKDTree(trimesh.sample.sample_surface(mesh, SAMPLES, seed=seed + 1)[0])
-        self.centre = self.points.mean(0)
+        self.centre = (mesh.triangles_center * mesh.area_faces[:, None]).sum(0) / mesh.area  # exact, on every axis
         self.diagonal = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
         self.baseline = np.quantile(self.other.query(self.points)[0], QUANTILE)
 
@@ -76,7 +77,7 @@ class _Fit:
 
 def symmetries(mesh: trimesh.Trimesh, seed: int = 0, tolerance: float = TOLERANCE) -> np.ndarray:
     """The object's rotational symmetries as rigid motions of its own frame [S,4,4], the identity
-    first: the turns about its axes through the sample's centroid, and their products."""
+    first: the turns about its axes through the surface's centroid, and their products."""
     fit = _Fit(mesh, seed)
     axes = [a for a in _candidate_axes(fit) if fit(a, 180.0) < tolerance or fit(a, 120.0) < tolerance]
     found = sorted(((a, _axis_angles(a, fit, tolerance)) for a in axes), key=lambda f: -len(f[1]))

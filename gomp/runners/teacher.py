@@ -110,7 +110,8 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     if not (resume and path.exists()):
         return config, objects, env_config
     meta = json.loads(path.read_text())
-    return saved_config(meta, config), meta["training_objects"], env_config | meta.get("env", {}) | training_starts(meta)
+    own = {"symmetric": EnvConfig.symmetric} | meta.get("env", {})  # a record from before `symmetric` trained without
+    return saved_config(meta, config), meta["training_objects"], env_config | own | training_starts(meta)
 
 
 TRAINING_STARTS = ("starts", "perturbation", "max_rise", "episode_steps")
