@@ -10,8 +10,9 @@ object's top along that direction with an external force (MuJoCo's `xfrc_applied
 times what tips it on a pivot that holds (m·g·r/h: r the far bottom edge's distance from the
 centre, h the top's height), until it has tipped 40°; then lets it settle. Nothing of the hand's
 reach, servo lag or contacts is left: it measures whether an object toppled the right way comes
-to rest within the success test's 15° of a reference's orientation (the position is left out:
-a planner would stage the object first), and how far from the planned landing it rolls.
+to rest within the success test's 15° of a reference's orientation, and how far along and across
+the push it goes (the object is tipped where it stands, not slid first to where its landing
+would meet the reference, so the success, which asks for the position too, is a lower bound).
 """
 
 from __future__ import annotations
@@ -75,13 +76,11 @@ def tip_direction(T_obj: np.ndarray, cloud: np.ndarray, refs: np.ndarray) -> np.
 
 
 def outcome(T_obj: np.ndarray, T_start: np.ndarray, refs: np.ndarray) -> dict:
-    """How near an episode's object ended to its nearest reference by angle (refs: its episode's
-    references, (G, 4, 4)): the angle and position errors (degrees, m) that the success test
-    compares with 15° and 5 cm, and whether it tipped from its start."""
+    """Whether an episode's object tipped over from its start, and its angle (degrees) to the
+    nearest of its episode's references (G, 4, 4) in orientation, which the success test
+    compares with 15°."""
     angles = np.degrees([rotation_angle(T_obj[:3, :3], R[:3, :3]) for R in refs])
-    j = int(np.argmin(angles))
-    return {"tipped_over": bool(tilt_of(T_obj, T_start) > np.radians(TURNED)), "angle_deg": float(angles[j]),
-            "position_m": float(np.linalg.norm(refs[j, :3, 3] - T_obj[:3, 3]))}
+    return {"tipped_over": bool(tilt_of(T_obj, T_start) > np.radians(TURNED)), "angle_deg": float(angles.min())}
 
 
 def tip_force(env: GompEnv, i: int, cloud: np.ndarray, direction: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray]:
@@ -99,10 +98,11 @@ def summarise(episodes: list[dict]) -> dict:
     """Overall and per object: success, the share tipped over, the share whose orientation ended
     within 15° (the success test's) and 30° of a reference's, the median angle, and how far the
     tipped ones moved along the planned direction (a quarter turn about the edge moves the centre
-    r + h, 4–6 cm for these cups) and across it (a roll)."""
+    r + h, 5–8 cm for these cups) and across it (a roll)."""
     def rates(group: list[dict]) -> dict:
         tipped = [e for e in group if e["tipped_over"]]
-        return {"episodes": len(group), "planned": float(np.mean([e["planned"] for e in group])), "success_rate": float(np.mean([e["success"] for e in group])),
+        return {"episodes": len(group), "planned": float(np.mean([e["planned"] for e in group])),
+                "success_rate": float(np.mean([e["success"] for e in group])),
                 "tipped_over": len(tipped) / len(group),
                 "within_15deg": float(np.mean([e["angle_deg"] < 15.0 for e in group])),
                 "within_30deg": float(np.mean([e["angle_deg"] < 30.0 for e in group])),
