@@ -33,7 +33,7 @@ from tensordict import TensorDict
 from rsl_rl.env import VecEnv
 
 from gomp.envs.ik import DiffIK
-from gomp.envs.initial import InitialParams, cached, outside, within_rise
+from gomp.envs.initial import InitialParams, cached, near_a_reference, outside, within_rise
 from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
 from gomp.field import SUCCESS_BONUS, W_MANIP, W_REACH, GraspabilityField, is_success, reaching_reward, total_reward
@@ -314,11 +314,9 @@ class GompEnv(VecEnv):
         """An episode's initial object pose at the object's own scale, and its kind (`EnvConfig.starts`)."""
         if self.cfg.starts == "non-graspable" or (self.cfg.starts == "mixed" and self.rng.random() < 0.5):
             return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy(), "non-graspable"
-        candidates = torch.from_numpy(perturbed_references(obj.refs, PERTURBED_DRAWS, self.rng, self.cfg.perturbation))
-        refs = torch.from_numpy(obj.references()[0])[None].expand(len(candidates), -1, -1, -1)
-        at_rest = torch.zeros(len(candidates))
-        near = is_success(candidates, refs, at_rest, at_rest)  # already within the tolerances of a reference
-        return candidates[int(torch.argmin(near.int()))].numpy().copy(), "perturbed"
+        candidates = perturbed_references(obj.refs, PERTURBED_DRAWS, self.rng, self.cfg.perturbation)
+        near = near_a_reference(candidates, obj.references()[0])
+        return candidates[int(np.argmin(near))].copy(), "perturbed"
 
     def state(self) -> dict[str, np.ndarray]:
         """The arm's and the object's state in every environment, world frame, float64: what the

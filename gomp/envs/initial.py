@@ -101,7 +101,13 @@ def outside(states: InitialStates, refs: np.ndarray) -> InitialStates:
     turned about its own axis), which would end its episode a success at the first step."""
     if not len(states.T_world_obj):
         return states
-    poses = torch.from_numpy(states.T_world_obj)
-    still = torch.zeros(len(poses), dtype=poses.dtype)
-    near = is_success(poses, torch.from_numpy(refs)[None].expand(len(poses), -1, -1, -1), still, still).numpy()
+    near = near_a_reference(states.T_world_obj, refs)
     return InitialStates(states.T_world_obj[~near], states.dbar[~near], states.resting)
+
+
+def near_a_reference(poses: np.ndarray, refs: np.ndarray) -> np.ndarray:
+    """Per pose (N, 4, 4), whether it lies within the success tolerances of one of the references
+    (G, 4, 4), speeds aside: what a start must not be."""
+    T = torch.from_numpy(poses)
+    still = torch.zeros(len(T), dtype=T.dtype)
+    return is_success(T, torch.from_numpy(refs)[None].expand(len(T), -1, -1, -1), still, still).numpy()

@@ -10,9 +10,10 @@ symmetric object is its references moved by each symmetry: same keypoints, more 
 
 The symmetries are found from the object's surface. A turn about an axis through the surface's
 area-weighted centroid is a symmetry when an area-uniform surface sample, turned, lies on the
-surface about as closely as a second, independent sample does (`TOLERANCE`). Candidate axes are the directions
-where a half turn fits best (every axis of even order, a round one included, passes a half turn),
-searched over the sphere and refined; principal axes of inertia will not do, since a squat cup's
+surface about as closely as a second, independent sample does (`TOLERANCE`). Candidate axes are
+the direction where a quarter turn fits best (a round or four-fold axis) and those where a half
+turn does (every even-order axis passes one: a can's diameters as well as its axis), searched
+over the sphere and refined; principal axes of inertia will not do, since a squat cup's
 three moments are nearly equal and leave its eigenvectors 10–20° off its axis. The axis of
 highest order is kept with, after a round axis, one flip across it, or, after a discrete one,
 the other discrete axes; an axis whose every tested angle passes is round, represented by turns
@@ -34,8 +35,9 @@ SAMPLES = 3000
 TOLERANCE = 0.007
 """A turned sample may lie this much farther (the `QUANTILE` of its nearest-neighbour distances,
 as a share of the bounding-box diagonal) from the second sample than the unturned one does. The
-scanned YCB cups' worst turn is 0.67% (cup e at 133° and 180°): the margin is on their side
-(BENCHMARKS.md, issue 18, "Symmetric objects": what passes and fails)."""
+scanned YCB cups' worst turns are cup e's: 0.65% at 133° (the round test) and 0.69% at 180° (the
+search's filter); the mug's nearest false one is 0.80%. Thin margins on both sides
+(BENCHMARKS.md, issue 18, "Symmetric objects")."""
 QUANTILE = 0.95
 """The nearest-neighbour distance compared is this quantile, not the mean: a mug's handle is a
 few per cent of its surface, and a turn that moves only it hardly moves the mean."""
