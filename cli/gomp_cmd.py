@@ -175,6 +175,9 @@ def eval_(
     symmetric: bool = typer.Option(None, "--symmetric/--strict",
                                    help="teacher: success up to each object's rotational symmetries, or against the "
                                         "references as built; default as the policy trained."),
+    refine: str = typer.Option(None, "--refine", help="student: refine the grasp at a stop with this SE(3)-diffusion "
+                                                      "sampler on the partial cloud (se3dif-compact, the shipped one, or "
+                                                      "a checkpoint file); default: execute the prediction."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Evaluate a trained network on a build's objects: the field's transition signal at rest
@@ -183,7 +186,7 @@ def eval_(
     _check_task(task)
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
     if task == "student":
-        _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed)
+        _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed, refine)
     elif task == "teacher":
         _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,
                       _robot(robot, robot_site) | {"max_rise": max_rise}
@@ -211,19 +214,28 @@ def _policy_and_objects(read, checkpoint: Path, graspsets: str | None, split: st
     return policy, sets, objects
 
 
-def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, seed: int) -> None:
+def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, seed: int,
+                  refine: str | None) -> None:
     import json
 
     from rich.table import Table
 
+    from gomp.modules.grasp_refinement import RefineConfig
     from gomp.runners.student_eval import LoopConfig, evaluate, read_student
     from gomp_data.errors import GompDataError
+    from gomp_data.grasps.se3dif.checkpoints import checkpoint_params
 
     student, sets, objects = _policy_and_objects(read_student, checkpoint, graspsets, split, "student")
+    if refine is not None:
+        try:
+            checkpoint_params(refine)  # a clear error for a file that is not a sampler, before any episode
+        except GompDataError as e:
+            raise usage_error(f"--refine: {e}")
     with progress() as bar:
         task_id = bar.add_task("closed-loop episodes (drawing initial states first)", total=len(objects) * episodes)
         try:
-            report = evaluate(student, sets, objects, LoopConfig(episodes=episodes, seed=seed),
+            config = LoopConfig(episodes=episodes, refine=None if refine is None else RefineConfig(refine), seed=seed)
+            report = evaluate(student, sets, objects, config,
                               progress=lambda done, total: bar.update(task_id, completed=done, total=total))
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))

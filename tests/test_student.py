@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from gomp.envs.initial import InitialParams
+from gomp.modules.grasp_refinement import GraspRefiner, RefineConfig
 from gomp.modules.graspability import targets
 from gomp.modules.student import StudentModel, student_loss
 from gomp.envs import GompEnv
@@ -129,6 +130,9 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
     assert result["overall"]["episodes"] == 2 and "stop when d̄ < 0.1 for 5 steps" in loop.stdout
     wrong = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(teacher_path)], capture_output=True, text=True, env=env)
     assert wrong.returncode == 2 and "not a student file" in " ".join((wrong.stdout + wrong.stderr).split())
+    no_sampler = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt"), "--refine",
+                                 str(teacher_path)], capture_output=True, text=True, env=env)
+    assert no_sampler.returncode == 2 and "--refine" in no_sampler.stdout + no_sampler.stderr
 
 
 class ScriptedGraspability:
@@ -168,3 +172,23 @@ def test_the_stopping_rule_ends_an_episode_exactly_when_its_window_holds(teacher
     assert [e["stopped"] for e in stops] == [True, True] and [e["steps"] for e in stops] == [5, 5]  # below at 3, 4, 5
     never = [e for e in episodes if e["env"] == 1]
     assert len(never) == 1 and not never[0]["stopped"] and not never[0]["grasp_success"] and never[0]["steps"] == 12
+
+
+def test_a_stop_tries_the_grasp_the_sampler_refined(teacher, monkeypatch, tmp_path):
+    """With `refine`, the grasp tried at a stop is the sampler's refinement of the prediction on
+    the partial cloud: from the top, and moved off the scripted prediction (a point above the
+    workspace centre, which holds nothing)."""
+    sets, _ = teacher
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path / "cache"))
+    env = GompEnv(sets, 1, objects=["cracker_box"], partial_cloud=True, end_at_success=False, scales=(1.0,), **ENV)
+    try:
+        params = RegraspParams.from_build(sets.manifest["build"])
+        trials = {"cracker_box": TopDownRegrasp(env.objects[0].scene.obj, params)}
+        refiner = GraspRefiner(RefineConfig(draws=8), params.clearance)
+        episodes = _run(env, ScriptedGraspability([[0.05]]), trials, np.array([1]), LoopConfig(epsilon=0.1, window=3), None,
+                        refiner)
+    finally:
+        env.close()
+    assert len(episodes) == 1 and episodes[0]["stopped"]
+    T = np.array(episodes[0]["T_world_grasp"])
+    assert np.allclose(T[:3, 2], [0, 0, -1]) and np.linalg.norm(T[:3, 3] - [0.5, 0.0, 0.1]) > 0.005

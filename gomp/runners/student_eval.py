@@ -8,7 +8,9 @@ counts as a manipulation success when it is within the paper's tolerances of any
 at rest, and the predicted grasp is tried in the library's top-down re-grasp trial (open
 gripper clear of the object, close, lift, fingertips above the table). An episode that leaves
 the workspace or reaches 300 steps without stopping fails both. Beside it, the direct grasp: the
-student's first prediction tried at the initial pose, without manipulation. Reported per object,
+student's first prediction tried at the initial pose, without manipulation. With `refine` the
+grasp tried at a stop is first refined by the SE(3)-diffusion sampler on the partial cloud
+(`gomp.modules.grasp_refinement`; the direct grasp is tried as predicted). Reported per object,
 seen and unseen: `success_rate` (manipulation), `grasp_success_after_stop`,
 `total_success_rate`, `direct_grasp_success_rate`, `average_time_s` (to a stop that grasped).
 """
@@ -16,7 +18,7 @@ seen and unseen: `success_rate` (manipulation), `grasp_success_after_stop`,
 from __future__ import annotations
 
 import pickle
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,7 @@ from rsl_rl.utils import resolve_class
 
 from gomp.envs import GompEnv
 from gomp.field import EPSILON, WINDOW, StoppingRule, is_success
+from gomp.modules.grasp_refinement import GraspRefiner, RefineConfig
 from gomp.modules.graspability import grasp_poses
 from gomp.runners.teacher import REST_SPEEDS
 from gomp.runners.teacher_eval import quotas
@@ -40,6 +43,8 @@ class LoopConfig:
     envs_per_object: int = 4
     epsilon: float = EPSILON
     window: int = WINDOW
+    refine: RefineConfig | None = None
+    """Refine the grasp at a stop with the sampler (None: execute the prediction, as the paper does)."""
     seed: int = 0
 
 
@@ -68,15 +73,19 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
                   end_at_success=False, scales=(1.0,), **student.get("env", {}))
     try:
         env.set_stage(REST_SPEEDS[1], tuple(student["action_scale"]))
-        trials = {o.object_id: TopDownRegrasp(o.scene.obj, RegraspParams.from_build(sets.manifest["build"])) for o in env.objects}
-        episodes = _run(env, build_student(student, env.get_observations()), trials, quotas(env, config.episodes), config, progress)
+        params = RegraspParams.from_build(sets.manifest["build"])
+        trials = {o.object_id: TopDownRegrasp(o.scene.obj, params) for o in env.objects}
+        refiner = GraspRefiner(config.refine, params.clearance) if config.refine else None
+        episodes = _run(env, build_student(student, env.get_observations()), trials, quotas(env, config.episodes), config,
+                        progress, refiner)
         left_out = env.left_out
     finally:
         env.close()
     seen = set(student.get("training_objects", []))
     period = env.cfg.control_period
     return {"checkpoint_iteration": student["iteration"], "graspsets": sets.url, "epsilon": config.epsilon,
-            "window": config.window, "episodes_per_object": config.episodes, "left_out": left_out,
+            "window": config.window, "refine": asdict(config.refine) if config.refine else None,
+            "episodes_per_object": config.episodes, "left_out": left_out,
             "overall": summary(episodes, period), "seen": summary([e for e in episodes if e["object_id"] in seen], period),
             "unseen": summary([e for e in episodes if e["object_id"] not in seen], period),
             "objects": {o: summary([e for e in episodes if e["object_id"] == o], period) | {"seen": o in seen}
@@ -84,7 +93,8 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
             "episodes": episodes}
 
 
-def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarray, config: LoopConfig, progress) -> list[dict]:
+def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarray, config: LoopConfig, progress,
+         refiner: GraspRefiner | None = None) -> list[dict]:
     """Step every environment until it has run its quota of episodes."""
     n = env.num_envs
     rule = StoppingRule(n, config.window, config.epsilon)
@@ -105,11 +115,14 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
         stop = (rule.update(dbar) & torch.from_numpy(count < quota)).numpy()
         ended = np.flatnonzero(stop)
         if len(ended):
+            if refiner is not None:
+                grasps[ended] = np.stack([refiner(obs["partial"][i].numpy(), grasps[i]) for i in ended])
             at_rest = is_success(torch.from_numpy(poses[ended]), env.field.refs[ended], *(
                 torch.from_numpy(np.linalg.norm(state[k][ended], axis=1)) for k in ("linvel", "angvel")), env.field.mask[ended])
             held = _try(trials, env, ended, poses, grasps)
             for j, i in enumerate(ended):
-                kept.append(_episode(env, i, True, bool(at_rest[j]), bool(held[j]), bool(direct[i]), int(env.episode_length_buf[i])))
+                kept.append(_episode(env, i, True, bool(at_rest[j]), bool(held[j]), bool(direct[i]), int(env.episode_length_buf[i]))
+                            | {"T_world_grasp": grasps[i].tolist()})
             actions[torch.from_numpy(stop)] = 0.0  # reset below: this step's action is not theirs
         obs, _, done, _ = env.step(actions)
         for episode in env.episodes:  # left the workspace, timed out or blew up without stopping

@@ -81,20 +81,44 @@ def _round_size(drawn: int, clear: int, n: int, k: int, limit: int, wanted: int)
 def _langevin(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, n: int, generator: torch.Generator,
               batch: int) -> np.ndarray:
     c = net.config
-    sigmas = noise_levels(net)
     out = []
     for start in range(0, n, batch):
         m = min(batch, n - start)
         R = random_rotations(m, generator)[None]
         t = c.sigma_max * torch.randn(1, m, 3, generator=generator)
-        for k in range(c.sampling_steps):
-            alpha = sigmas[k] ** 2 - sigmas[k + 1] ** 2
-            s = net.score(R, t, torch.full((1, m), float(sigmas[k])), shape)
-            R, t = perturb(R, t, alpha * s + alpha.sqrt() * torch.randn(1, m, 6, generator=generator))
-        s = net.score(R, t, torch.full((1, m), float(sigmas[-1])), shape)
-        R, t = perturb(R, t, sigmas[-1] ** 2 * s)
-        out.append(_poses(_orthonormal(R)[0], t[0] / c.scale + torch.as_tensor(centre, dtype=torch.float32)))
+        out.append(_poses(*_anneal(net, shape, R, t, noise_levels(net), generator), centre, c.scale))
     return np.concatenate(out) if out else np.zeros((0, 4, 4))
+
+
+def _anneal(net: GraspDiffusionField, shape: Shape, R: torch.Tensor, t: torch.Tensor, sigmas: torch.Tensor,
+            generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Grasps R (1, m, 3, 3), t (1, m, 3) (normalised units) taken down the noise levels `sigmas`
+    by Langevin steps, then the noise-free step at the last level."""
+    m = R.shape[1]
+    for k in range(len(sigmas) - 1):
+        alpha = sigmas[k] ** 2 - sigmas[k + 1] ** 2
+        s = net.score(R, t, torch.full((1, m), float(sigmas[k])), shape)
+        R, t = perturb(R, t, alpha * s + alpha.sqrt() * torch.randn(1, m, 6, generator=generator))
+    s = net.score(R, t, torch.full((1, m), float(sigmas[-1])), shape)
+    return perturb(R, t, sigmas[-1] ** 2 * s)
+
+
+@torch.no_grad()
+def refine_grasps(net: GraspDiffusionField, shape: Shape, centre: np.ndarray, near: np.ndarray, n: int, sigma: float,
+                  seed: int = 0) -> np.ndarray:
+    """(n, 4, 4) grasps drawn near a grasp `near` (4, 4), in the frame of the encoded cloud
+    (`encoded`): `near` perturbed by noise of level `sigma` (normalised units; 8 a metre for the
+    compact sampler) and taken down the noise levels below it, as the sampler's reverse diffusion
+    takes a draw from the σ_max noise down. A partial reverse diffusion, as image editing starts
+    one from a noised picture: the draws keep what `near` gets right at scales above `sigma`."""
+    c = net.config
+    generator = torch.Generator().manual_seed(seed)
+    levels = noise_levels(net)
+    sigmas = torch.cat([torch.tensor([float(sigma)]), levels[levels < sigma]])
+    R = torch.as_tensor(near[:3, :3], dtype=torch.float32).expand(1, n, 3, 3)
+    t = torch.as_tensor(c.scale * (near[:3, 3] - centre), dtype=torch.float32).expand(1, n, 3)
+    R, t = perturb(R, t, sigma * torch.randn(1, n, 6, generator=generator))
+    return _poses(*_anneal(net, shape, R, t, sigmas, generator), centre, c.scale)
 
 
 def encoded(net: GraspDiffusionField, cloud: np.ndarray, seed: int):
@@ -152,8 +176,10 @@ def _orthonormal(R: torch.Tensor) -> torch.Tensor:
     return U @ torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1)) @ Vh
 
 
-def _poses(R: torch.Tensor, t: torch.Tensor) -> np.ndarray:
-    T = np.tile(np.eye(4), (len(R), 1, 1))
-    T[:, :3, :3] = R.double().numpy()
-    T[:, :3, 3] = t.double().numpy()
+def _poses(R: torch.Tensor, t: torch.Tensor, centre: np.ndarray, scale: float) -> np.ndarray:
+    """(m, 4, 4) grasps in the cloud's frame (float64, metres) from R (1, m, 3, 3), t (1, m, 3)
+    in normalised units."""
+    T = np.tile(np.eye(4), (R.shape[1], 1, 1))
+    T[:, :3, :3] = _orthonormal(R)[0].double().numpy()
+    T[:, :3, 3] = (t[0] / scale + torch.as_tensor(centre, dtype=torch.float32)).double().numpy()
     return T
