@@ -37,9 +37,9 @@ def tissue_pack(primitives_build):
 
 
 def test_refinement_brings_a_displaced_grasp_back_to_one_that_holds(tissue_pack):
-    """3 cm sideways off the taught grasp the pack is held 3 times in 10; the refinement, which
-    starts from there and knows nothing of the taught grasp, holds it 10 in 10 (the primitives'
-    mug, with no YCB object like it in the sampler's training, goes from 2 to 4 in 10)."""
+    """3 cm sideways off the taught grasp the pack is held at 3 of 12 poses; the refinement, which
+    starts from there and knows nothing of the taught grasp, holds it at all 12 (the primitives'
+    mug, unlike any YCB object the sampler trained on, went from 2 to 4 in 10 in a trial run)."""
     sets, record, obj = tissue_pack
     rng = np.random.default_rng(0)
     poses = perturbed_references(np.asarray(record["ref_T_world_obj"], dtype=np.float64), 12, rng)

@@ -4,8 +4,8 @@ cloud (issue 19, item 5; beyond the paper, which executes the predicted grasp as
 The field and student heads regress one grasp, and miss by 2–7 cm where an object offers several
 (BENCHMARKS.md, issue 7: the predicted grasp passes the re-grasp 0–53% of the time at perturbed
 references, the taught one 77–100%). The sampler knows grasps, not which one the policy meant:
-here it starts from the predicted grasp noised to a level about its error and runs its reverse
-diffusion from there down (`sample.refine_grasps`), so the draws stay near the prediction and
+here it starts from the predicted grasp noised by about 2 cm and runs its reverse diffusion
+from there down (`sample.refine_grasps`), so the draws stay near the prediction and
 land on the sampler's grasp manifold. The draws and the prediction itself are turned to approach
 straight down (what the top-down execution does to any grasp), those whose open hand holds a
 cloud point or whose fingertips would go below the table's clearance are dropped, and the one of
@@ -38,9 +38,11 @@ class RefineConfig:
     sampler: str = DEFAULT
     """The sampler checkpoint: a shipped name or a file."""
     draws: int = 32
-    sigma: float = 0.4
-    """The noise level the draws start from, in the sampler's normalised units (8 a metre): 5 cm
-    and 0.4 rad, about the heads' position error at references."""
+    sigma: float = 0.15
+    """The noise level the draws start from, in the sampler's normalised units (8 a metre): 1.9 cm
+    and 0.15 rad. At 0.4 (5 cm, about the heads' position error) boxes gained as much, but round
+    fruit lost: the clear draws far from the prediction were shallow grasps of the top
+    (BENCHMARKS.md, issue 19, "The grasp at a stop, refined by the sampler")."""
     seed: int = 0
 
 
