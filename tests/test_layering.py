@@ -11,11 +11,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 PUBLIC = {"gomp_data", "gomp_data.errors", "gomp_data.files", "gomp_data.geometry", "gomp_data.gripper",
-          "gomp_data.plots", "gomp_data.poses", "gomp_data.render", "gomp_data.seeds", "gomp_data.shards",
+          "gomp_data.plots", "gomp_data.poses", "gomp_data.render", "gomp_data.sampler", "gomp_data.seeds", "gomp_data.shards",
           "gomp_data.shards.stream", "gomp_data.sim", "gomp_data.splits", "gomp_data.success"}
 """What `gomp` may import of gomp_data: the graspable sets and their readers, the simulations,
 the hand's geometry (the arm ends in it), the conventions (poses, success, seeds, splits),
-file helpers (hashes, atomic writes, the cache folder), errors, loss plots and pictures. Never
+file helpers (hashes, atomic writes, the cache folder), errors, loss plots and pictures, the
+grasp sampler's inference (`gomp_data.sampler`: the stop's grasp refined). Never
 a stage's internals (assets, grasps, references, the shards' writer) or the pipeline."""
 
 

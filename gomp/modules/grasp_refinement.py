@@ -22,9 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gomp.envs.observations import CAMERAS, Camera
-from gomp_data.grasps.se3dif.checkpoints import DEFAULT, resolve
-from gomp_data.grasps.se3dif.sample import encoded, energies, hand_holds_points, refine_grasps
-from gomp_data.sim.regrasp import CLEARANCE, lowest_gripper_point, nearest_top_down
+from gomp_data.sampler import DEFAULT, encoded, energies, hand_holds_points, load, refine_grasps
+from gomp_data.sim import CLEARANCE, lowest_gripper_point, nearest_top_down
 
 NEIGHBOURS = 8
 """Points a normal is fitted to: about a 1 cm patch of a 512-point cloud of a cup; larger patches
@@ -86,10 +85,8 @@ class GraspRefiner:
     `clearance`: the lowest fingertip height (m) a kept grasp may reach, the build's re-grasp's."""
 
     def __init__(self, config: RefineConfig = RefineConfig(), clearance: float = CLEARANCE) -> None:
-        from gomp_data.grasps.se3dif.train import load
-
         self.config, self.clearance = config, clearance
-        self.net, _ = load(resolve(config.sampler))
+        self.net, _ = load(config.sampler)
 
     def __call__(self, cloud: np.ndarray, grasp: np.ndarray) -> np.ndarray:
         """The grasp (4, 4, world) to execute for a predicted grasp (4, 4) on a partial cloud (N, 3)."""
