@@ -52,6 +52,14 @@ def train(
     symmetric: bool = typer.Option(False, "--symmetric",
                                    help="teacher: references closed under each object's rotational symmetries (a cup "
                                         "turned about its axis is the same state); default the references as built."),
+    objective: str = typer.Option("graspability", "--objective",
+                                  help="teacher: graspability (GOMP: any reference), goal (the goal-conditioned baseline: one "
+                                       "reference drawn at each reset, the actor told it) or nearest (the nearest-reference oracle)."),
+    references: int = typer.Option(None, "--references", min=1,
+                                   help="teacher: only each object's first G references (the reference-count ablation)."),
+    tau: float = typer.Option(None, "--tau", min=0.0,
+                              help="teacher: the soft minimum's temperature (m); 0: the hard minimum; default gomp.field's 0.01."),
+    lam: float = typer.Option(None, "--lam", min=0.0, help="teacher: the anchor term's weight; 0: no anchor; default gomp.field's 0.5."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
     seed: int = typer.Option(0, "--seed"),
@@ -62,7 +70,9 @@ def train(
     if task == "teacher":
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
-                                                     "episode_steps": episode_steps, "symmetric": symmetric})
+                                                     "episode_steps": episode_steps, "symmetric": symmetric,
+                                                     "objective": objective, "references": references}
+                       | {k: v for k, v in (("tau", tau), ("lam", lam)) if v is not None})
     elif task == "student":
         _train_student(sets, out, teacher, envs, iterations, resume, seed)
     else:

@@ -13,7 +13,7 @@ from tensordict import TensorDict
 
 from gomp.envs.gomp_env import EnvConfig, GompEnv
 from gomp.envs.initial import InitialParams, InitialStates, outside
-from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, reaching_reward, total_reward
+from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, pose_distance, reaching_reward, shaped_reward, total_reward
 from gomp.field.symmetry import symmetries
 from gomp_data import shards
 from gomp_data.poses import from_rotation_6d, rotation_angle, to_qpos
@@ -363,3 +363,59 @@ def test_starts_already_at_a_reference_are_left_out():
     kept = outside(InitialStates(np.stack([near, far]), np.array([0.1, 0.9]), 5), refs)
     np.testing.assert_array_equal(kept.T_world_obj, far[None])
     assert kept.dbar.tolist() == [0.9] and kept.resting == 5
+
+
+def test_the_goal_conditioned_baseline_shapes_and_succeeds_at_its_target_alone(build, monkeypatch, tmp_path):
+    """objective "goal" (CORN's pose reaching): each episode's field holds its one target, its
+    reward is the potential on D to it (no soft minimum, no anchor), the actor's `goal` group is
+    its pose, and the object on another reference is no success, on the target one is."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path / "cache"))
+    env = GompEnv(build, 4, seed=3, objective="goal", **CONFIG)
+    try:
+        refs = env.slot[0].refs
+        assert len(refs) > 1 and (env.field.mask.sum(1) == 1).all() and (env.goal >= 0).all()
+        targets = env.field.refs[torch.arange(4), torch.from_numpy(env.goal)]
+        obs = env.get_observations()
+        torch.testing.assert_close(obs["goal"][:, :3], targets[:, :3, 3].float())
+        poses0, tcp0 = (torch.from_numpy(x) for x in object_state(env))
+        _, reward, _, _ = env.step(torch.tensor([[0.3, 0.0, -0.5, 0.0, 0.0, 0.2]]).repeat(4, 1))
+        poses, tcp = (torch.from_numpy(x) for x in object_state(env))
+        d_prev, d_now = (pose_distance(T, targets[:, None], env.field.keypoints)[:, 0] for T in (poses0, poses))
+        reach = [torch.linalg.vector_norm(t - T[:, :3, 3], dim=1) for t, T in ((tcp0, poses0), (tcp, poses))]
+        torch.testing.assert_close(reward, total_reward(reaching_reward(*reach), shaped_reward(d_prev, d_now)).float())
+        other = (int(env.goal[0]) + 1) % len(refs)
+        for goal, succeeds in ((other, False), (int(env.goal[0]), True)):
+            scene, data = env.slot[0].scene, env.data[0]
+            data.qpos[scene.qpos:scene.qpos + 7] = to_qpos(env.field.refs[0, goal:goal + 1].numpy())[0]
+            data.qvel[:] = 0.0
+            mujoco.mj_forward(env.models[0], data)
+            env.episodes.clear()
+            _, _, done, _ = env.step(torch.zeros(4, 6))
+            assert bool(done[0]) == succeeds and (not succeeds or env.episodes[-1]["success"])
+            if succeeds:
+                assert env.episodes[-1]["goal"] == goal
+    finally:
+        env.close()
+
+
+def test_the_nearest_reference_oracle_and_the_ablations_set_the_field(build, monkeypatch, tmp_path):
+    """"nearest": the hard minimum without the anchor, over every reference; `references` keeps
+    the first G by the build's order; τ = 0 is the hard minimum of the soft-min ablation."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path / "cache"))
+    nearest = GompEnv(build, 2, seed=3, objective="nearest", **CONFIG)
+    first = GompEnv(build, 2, seed=3, references=1, tau=0.0, lam=0.0, **CONFIG)
+    try:
+        assert (nearest.field.tau, nearest.field.lam) == (0.0, 0.0) and (first.field.tau, first.field.lam) == (0.0, 0.0)
+        assert nearest.field.mask.sum(1).tolist() == [len(nearest.slot[0].refs)] * 2 and len(nearest.slot[0].refs) > 1
+        assert first.field.mask.sum(1).tolist() == [1, 1]
+        np.testing.assert_array_equal(first.field.refs[0, 0, :3, :3].numpy(), nearest.field.refs[0, 0, :3, :3].numpy())
+        poses = torch.from_numpy(object_state(nearest)[0])
+        D = pose_distance(poses, nearest.field.refs, nearest.field.keypoints, nearest.field.mask)
+        torch.testing.assert_close(nearest.field.previous, D.min(-1).values)
+        obs = nearest.get_observations()
+        torch.testing.assert_close(obs["goal"][:, :3], nearest.field.refs[torch.arange(2), D.argmin(-1), :3, 3].float())
+    finally:
+        nearest.close()
+        first.close()
+    with pytest.raises(ValueError, match="objective"):
+        GompEnv(build, 1, objective="target", **CONFIG)

@@ -108,3 +108,18 @@ def test_the_cli_refuses_a_file_and_a_resume_with_nothing_to_resume(sets, tmp_pa
         result = subprocess.run([GOMP, "train", "--graspsets", sets.url, "--task", "teacher", *args],
                                 capture_output=True, text=True, env=env)
         assert result.returncode == 2 and said in " ".join((result.stdout + result.stderr).split()), result.stderr
+
+
+def test_a_goal_conditioned_run_gives_its_actor_the_target_and_evaluates_against_it(sets, tmp_path):
+    """The baseline's run records its objective; its actor reads the `goal` group as well, in
+    training and in the exported policy, and its evaluation scores each episode at its own target."""
+    from gomp.runners.teacher import read_policy
+    from gomp.runners.teacher_eval import EvalConfig, evaluate
+
+    out = tmp_path / "goal"
+    train(sets, out, TeacherConfig(envs=2, iterations=1, save_interval=1, mini_batches=1), objective="goal", **ENV)
+    policy = read_policy(out / "teacher.pt")
+    assert policy["env"]["objective"] == "goal" and policy["obs_groups"]["actor"] == ["policy", "cloud", "goal"]
+    assert read_policy(out / "model_0.pt")["obs_groups"]["actor"] == ["policy", "cloud", "goal"]
+    report, _ = evaluate(policy, sets, ["cracker_box"], EvalConfig(episodes=2, envs_per_object=2), goal_index=0)
+    assert [e["goal"] for e in report["episodes"] + report["unstable_episodes"]] == [0, 0]

@@ -36,7 +36,8 @@ from gomp.envs.ik import DiffIK
 from gomp.envs.initial import InitialParams, cached, near_a_reference, outside, within_rise
 from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
-from gomp.field import SUCCESS_BONUS, W_MANIP, W_REACH, GraspabilityField, is_success, reaching_reward, total_reward
+from gomp.field import (LAMBDA, SUCCESS_BONUS, TAU, W_MANIP, W_REACH, GraspabilityField, is_success, reaching_reward,
+                        total_reward)
 from gomp.envs.observations import WORKSPACE
 from gomp.envs.observer import PartialClouds, surface_sample
 from gomp.field.states import TURN, perturbed_references
@@ -57,6 +58,8 @@ PERTURBED_DRAWS = 64
 `perturbation` 0.2, about 1 draw in 11 is: turned more than 15°)."""
 STARTS = ("non-graspable", "perturbed", "mixed")
 """`EnvConfig.starts`'s choices."""
+OBJECTIVES = ("graspability", "goal", "nearest")
+"""`EnvConfig.objective`'s choices."""
 HOME = np.array([0.5, 0.0, 0.4])
 """The gripper home (DESIGN.md): the hand's base frame there, approaching straight down."""
 HOME_ROTATION = Rotation.from_euler("x", np.pi)
@@ -91,6 +94,24 @@ class EnvConfig:
     """Close each object's references under its rotational symmetries (`gomp.field.symmetry`):
     a cup turned about its own axis is the same state, so the field and the success test count it
     as near the reference it was turned from. False: the references as built (the paper's test)."""
+    objective: str = "graspability"
+    """What the manipulation term and the success test measure against: "graspability", the set
+    (GOMP: the soft minimum over the references with the anchor, success at any); "goal", the
+    goal-conditioned pose-reaching baseline (CORN, DyWA): one reference drawn at each reset (or
+    `goal_index`) is the target, the potential is on D to it alone and success is at it alone;
+    "nearest", the nearest-reference oracle: the target at every step is the reference nearest
+    the object now (D's hard minimum, no anchor), success at any. For "goal" and "nearest" the
+    actor also reads the target's pose (observation group `goal`)."""
+    goal_index: int | None = None
+    """With objective "goal", the reference every episode targets (an evaluation against each
+    reference in turn: the multi-reference oracle); None draws one at each reset."""
+    references: int | None = None
+    """Use each object's first G references by the build's selection order (the reference-count
+    ablation); None: all of them."""
+    tau: float = TAU
+    """The soft minimum's temperature (m) for objective "graspability"; 0 is the hard minimum."""
+    lam: float = LAMBDA
+    """The anchor's weight for objective "graspability"; 0 drops the anchor term."""
     success_bonus: float = SUCCESS_BONUS
     reach_to: str = "centre"
     """What the reach term measures the hand's distance to: the object's "centre" (its frame's
@@ -134,6 +155,10 @@ class GompEnv(VecEnv):
             raise ValueError(f"reach_to={self.cfg.reach_to!r}: choose centre or surface")
         if self.cfg.starts not in STARTS:
             raise ValueError(f"starts={self.cfg.starts!r}: choose one of {', '.join(STARTS)}")
+        if self.cfg.objective not in OBJECTIVES:
+            raise ValueError(f"objective={self.cfg.objective!r}: choose one of {', '.join(OBJECTIVES)}")
+        if self.cfg.references is not None and self.cfg.references < 1:
+            raise ValueError(f"references={self.cfg.references}: choose at least 1")
         if not SUCCESS.angle / TURN < self.cfg.perturbation <= 1.0:
             raise ValueError(f"perturbation={self.cfg.perturbation}: choose one in ({SUCCESS.angle / TURN:.3f}, 1]")
         self.num_envs, self.num_actions, self.device = num_envs, 6, torch.device(device)
@@ -161,9 +186,14 @@ class GompEnv(VecEnv):
         self.home_q = home_configuration(self.models[0])
         self.pool = ThreadPoolExecutor(self.cfg.threads or os.cpu_count())
         G = max(len(o.refs) * len(o.symmetries) for o in self.objects)
+        tau, lam = (self.cfg.tau, self.cfg.lam) if self.cfg.objective == "graspability" else (0.0, 0.0)
         self.field = GraspabilityField(torch.zeros(num_envs, G, 4, 4, dtype=torch.float64),
                                        torch.zeros(num_envs, len(self.objects[0].keypoints), 3, dtype=torch.float64),
-                                       torch.ones(num_envs, dtype=torch.float64), torch.zeros(num_envs, G, dtype=torch.bool))
+                                       torch.ones(num_envs, dtype=torch.float64), torch.zeros(num_envs, G, dtype=torch.bool),
+                                       tau=tau, lam=lam)
+        self.goal = np.full(num_envs, -1)
+        """Each episode's target reference with objective "goal" (an index into the object's
+        references as built; −1 otherwise)."""
         self.points = np.zeros((num_envs, self.objects[0].points.shape[0], 3))
         self.ref_grasps = torch.eye(4, dtype=torch.float64).repeat(num_envs, G, 1, 1)
         """Each reference's grasp in the object frame, at the episode's scale [N, G, 4, 4]."""
@@ -192,7 +222,9 @@ class GompEnv(VecEnv):
         """Groups: `policy`, the teacher's state (joint positions and velocities, TCP position and
         6D rotation, previous action, object position, 6D rotation, linear and angular velocity);
         `cloud`, the object's full point cloud (N, 512, 3), world frame; `privileged`, for the
-        critic only: d̃, d̄ and the nearest reference's position and 6D rotation; for the
+        critic only: d̃, d̄ and the nearest reference's position and 6D rotation; `goal`, that
+        reference's pose alone (the target of the objectives "goal" and "nearest", which their
+        actors read); for the
         student, `proprio` (joint positions, TCP position and 6D rotation, previous action),
         `graspability` (its targets: d̄, and the nearest reference's grasp moved with the
         object, position and 6D rotation) and, with `partial_cloud`, `partial`, the cameras'
@@ -209,6 +241,7 @@ class GompEnv(VecEnv):
         privileged = np.concatenate([self.field.previous.numpy()[:, None], dbar, nearest[:, :3, 3], rotation_6d(nearest)], axis=1)
         grasp = state["T_obj"] @ self.ref_grasps[envs, self.field.anchor].numpy()  # i*'s grasp moved with the object
         groups = {"policy": policy, "proprio": proprio, "cloud": self._cloud(state["T_obj"]), "privileged": privileged,
+                  "goal": np.concatenate([nearest[:, :3, 3], rotation_6d(nearest)], axis=1),
                   "graspability": np.concatenate([dbar, grasp[:, :3, 3], rotation_6d(grasp)], axis=1)}
         if self.observer is not None:
             groups["partial"] = self.observer(state["T_obj"])[0]
@@ -245,6 +278,7 @@ class GompEnv(VecEnv):
         self.returns += reward
         for i in np.flatnonzero(done.numpy()):
             self.episodes.append({"env": int(i), "object_id": self.slot[i].object_id, "start": self.start_kind[i],
+                                  "goal": int(self.goal[i]),
                                   "success": bool(success[i]),
                                   "off_table": bool(off[i]), "unstable": bool(unstable[i]), "return": float(self.returns[i]),
                                   "steps": int(self.episode_length_buf[i]), "final_dbar": float(manip.normalized[i]),
@@ -294,6 +328,8 @@ class GompEnv(VecEnv):
             refs, grasps = obj.references(physics.scale)
             G = len(refs)
             self.field.refs[i, :G], self.field.mask[i] = torch.from_numpy(refs), torch.arange(self.field.mask.shape[1]) < G
+            if self.cfg.objective == "goal":
+                self._target(i, obj)
             self.ref_grasps[i, :G] = torch.from_numpy(grasps)
             self.field.keypoints[i] = torch.from_numpy(obj.keypoints * physics.scale)
             self.field.diagonal[i] = obj.diagonal * physics.scale
@@ -309,6 +345,17 @@ class GompEnv(VecEnv):
             self.field.reset(torch.from_numpy(state["T_obj"]), index)
             self.start[ids] = state["T_obj"][ids]
             self.reach[index] = self._reach(state)[index]
+
+    def _target(self, i: int, obj: "_Object") -> None:
+        """Environment i's goal: one reference (`goal_index`, or drawn), with its symmetric copies
+        (`symmetric_references` lays them out reference-major), the only ones its field sees."""
+        goal = self.cfg.goal_index if self.cfg.goal_index is not None else int(self.rng.integers(len(obj.refs)))
+        if not 0 <= goal < len(obj.refs):
+            raise ValueError(f"goal_index={goal}: {obj.object_id} has {len(obj.refs)} references")
+        copies = len(obj.symmetries)
+        self.goal[i] = goal
+        self.field.mask[i] = False
+        self.field.mask[i, goal * copies:(goal + 1) * copies] = True
 
     def _start(self, obj: "_Object") -> tuple[np.ndarray, str]:
         """An episode's initial object pose at the object's own scale, and its kind (`EnvConfig.starts`)."""
@@ -363,11 +410,11 @@ class _Object:
         obj = SimObject(sets.local_assets(object_id))
         self.scene = ArmScene(obj, cfg.scales, cfg.timestep, cfg.robot, cfg.robot_site)
         self.object_id = object_id
-        self.refs = np.asarray(record["ref_T_world_obj"], dtype=np.float64)
+        self.refs = np.asarray(record["ref_T_world_obj"], dtype=np.float64)[:cfg.references]
         self.initial = cached(record, obj, cfg.initial, regrasp, default_cache_dir() / "initial-states")
         if cfg.max_rise is not None:
             self.initial = within_rise(self.initial, self.refs, obj.mesh.center_mass, cfg.max_rise)
-        self.ref_grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)
+        self.ref_grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)[:cfg.references]
         self.symmetries = symmetries(obj.mesh) if cfg.symmetric else np.eye(4)[None]
         """The object's rotational symmetries (`EnvConfig.symmetric`), or the identity alone."""
         self.initial = outside(self.initial, self.references()[0])

@@ -41,7 +41,10 @@ def hard_min_distance(D: torch.Tensor) -> torch.Tensor:
 
 
 def soft_min_distance(D: torch.Tensor, tau: float = TAU) -> torch.Tensor:
-    """d_soft = −τ log Σ_i exp(−D_i / τ) (eq. 4), computed stably; ≤ d_anchor."""
+    """d_soft = −τ log Σ_i exp(−D_i / τ) (eq. 4), computed stably; ≤ d_anchor. τ = 0 is its
+    limit, the hard minimum (the paper's hard-min ablation)."""
+    if tau == 0:
+        return hard_min_distance(D)
     return -tau * torch.logsumexp(-D / tau, dim=-1)
 
 

@@ -79,16 +79,23 @@ def stage(iteration: int, config: TeacherConfig) -> tuple[tuple[float, float], t
     return between(REST_SPEEDS, config.velocity_start), between(ACTION_SCALES, config.action_start)
 
 
-def runner_config(config: TeacherConfig) -> dict:
+def goal_conditioned(env: dict) -> bool:
+    """Whether a run's environment settings (`teacher.json`'s `env`) give the actor a target to
+    read: the objectives "goal" and "nearest" (`EnvConfig.objective`)."""
+    return env.get("objective", EnvConfig.objective) != "graspability"
+
+
+def runner_config(config: TeacherConfig, goal: bool = False) -> dict:
     """rsl_rl's runner configuration: the paper's PPO (lr 3e-4, γ 0.99, λ 0.95, clip 0.3, value
     coefficient 4, 8 epochs, 10-step rollouts), with an entropy bonus (`entropy_coef`), an
     adaptive learning rate (`schedule`) and a smaller initial std (`init_std`). The actor reads the point
     cloud; the critic reads the state and the privileged field (d̃, the nearest reference), which
-    hold what the value needs, so it skips the cloud: half the update's cost on 2 cores."""
+    hold what the value needs, so it skips the cloud: half the update's cost on 2 cores. With
+    `goal` the actor also reads the target's pose (a goal-conditioned baseline)."""
     mlp = {"hidden_dims": [256, 256, 128], "activation": "elu", "obs_normalization": True}
     return {
         "num_steps_per_env": 10, "save_interval": config.save_interval, "logger": "tensorboard",
-        "obs_groups": {"actor": ["policy", "cloud"], "critic": ["policy", "privileged"]},
+        "obs_groups": {"actor": ["policy", "cloud"] + (["goal"] if goal else []), "critic": ["policy", "privileged"]},
         "algorithm": {"class_name": "PPO", "learning_rate": 3e-4, "gamma": 0.99, "lam": 0.95, "clip_param": 0.3,
                       "value_loss_coef": 4.0, "entropy_coef": config.entropy_coef, "num_learning_epochs": 8,
                       "num_mini_batches": config.mini_batches, "schedule": config.schedule, "desired_kl": 0.01,
@@ -114,6 +121,8 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     return saved_config(meta, config), meta["training_objects"], env_config | own | training_starts(meta)
 
 
+ENV_RECORDED = ("robot", "robot_site", "symmetric", "objective", "references", "tau", "lam")
+"""The environment settings a policy is evaluated and distilled with as it trained (`teacher.json`'s `env`)."""
 TRAINING_STARTS = ("starts", "perturbation", "max_rise", "episode_steps")
 """The environment settings that shape a training run's episodes, recorded in `teacher.json`
 beside the robot; evaluation and distillation take none of them but `max_rise`."""
@@ -158,12 +167,12 @@ def train(sets: GraspSets, out: Path, config: TeacherConfig = TeacherConfig(), r
 def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resume: bool,
            progress: Callable[[int, dict], None] | None, env_config: dict) -> list[dict]:
     meta = {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
-            "env": {k: env_config[k] for k in ("robot", "robot_site", "symmetric") if k in env_config},
+            "env": {k: env_config[k] for k in ENV_RECORDED if k in env_config},
             **training_starts(env_config), "split": sets.split().to_dict(),
             "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
             "shards": {s["path"]: s["sha256"] for s in sets.shards}}
     atomic_write_text(out / "teacher.json", json.dumps(meta, indent=2) + "\n")
-    runner = OnPolicyRunner(env, runner_config(config), log_dir=str(out), device="cpu")
+    runner = OnPolicyRunner(env, runner_config(config, goal_conditioned(meta["env"])), log_dir=str(out), device="cpu")
     curve, done = resumed(runner, out, resume)
     env.set_stage(*stage(done, config))
 
@@ -246,7 +255,7 @@ def export(runner: OnPolicyRunner, env: GompEnv, meta: dict, iteration: int, pat
 
 
 def policy_file(actor_state: dict, meta: dict, iteration: int, rest_speeds, action_scale) -> dict:
-    cfg = runner_config(TeacherConfig(**meta["config"]))
+    cfg = runner_config(TeacherConfig(**meta["config"]), goal_conditioned(meta.get("env", {})))
     return {"actor_state_dict": actor_state, "actor_cfg": cfg["actor"], "obs_groups": cfg["obs_groups"],
             "iteration": iteration, "rest_speeds": list(rest_speeds), "action_scale": list(action_scale), **meta}
 
