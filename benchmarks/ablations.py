@@ -13,7 +13,8 @@ the builds hold 10, `--num-references 20` builds more); the hard minimum (τ = 0
 Each row's policy is evaluated from the starts it trained on, at the paper's at-rest speeds, on its
 training objects (seen) and on `--unseen` objects. DIR gets one run folder per row, `table.json`
 and `table.png` (success per row, seen and unseen). Rows already trained to K iterations in DIR are
-evaluated again without training, so a stopped table resumes.
+evaluated again without training, and a row run again replaces its entry in `table.json`, so a
+stopped table resumes and `--rows` can redo one row.
 """
 
 from __future__ import annotations
@@ -64,13 +65,17 @@ def multi_reference_oracle(policy: dict, sets, objects: list[str], episodes: int
     for object_id in objects:
         refs = len(sets.record(object_id)["ref_T_world_obj"][:policy["env"].get("references")])
         best: dict[int, bool] = {}
+        unstable = 0
         for goal in range(refs):
             report, _ = evaluate(policy, sets, [object_id], EvalConfig(episodes=episodes, envs_per_object=1, seed=seed),
                                  **(env | {"goal_index": goal}))
-            for k, e in enumerate(report["episodes"] + report["unstable_episodes"]):  # one environment: in order
-                best[k] = best.get(k, False) or (e["success"] and not e["unstable"])
+            unstable += len(report["unstable_episodes"])
+            for k, e in enumerate(report["episodes"]):  # one environment: in the order its starts came
+                best[k] = best.get(k, False) or e["success"]
         rows[object_id] = {"episodes": len(best), "success_rate": float(np.mean(list(best.values()))) if best else None,
-                           "seen": object_id in seen}
+                           "seen": object_id in seen, "unstable": unstable}
+        # `unstable`: episodes MuJoCo found unstable, over all targets. The report sets them apart, so
+        # after one the k-th episode of that target no longer has the k-th start: 0, every start lined up.
     def pooled(ids):
         n = sum(rows[o]["episodes"] for o in ids)
         return {"episodes": n, "success_rate": sum(rows[o]["success_rate"] * rows[o]["episodes"] for o in ids) / n if n else None}
@@ -118,7 +123,8 @@ def main() -> None:
     evaluated = objects + [o for o in args.unseen.split(",") if o]
     shared = {"starts": args.starts, "perturbation": args.perturbation}
     wanted = args.rows.split(",")
-    table = {}
+    saved = args.out / "table.json"
+    table = json.loads(saved.read_text())["rows"] if saved.exists() else {}  # rows run again replace theirs
     for name in wanted:
         row = "goal" if name == "multi-reference-oracle" else name
         env = shared | ROWS[row]
@@ -128,7 +134,7 @@ def main() -> None:
                        if name == "multi-reference-oracle" else scored(policy, sets, evaluated, args.episodes, args.seed, scoring))
         print(f"{name}: seen {table[name]['seen']['success_rate']}, unseen {table[name]['unseen']['success_rate']}", flush=True)
     settings = vars(args) | {"out": str(args.out), "objects": objects, "evaluated": evaluated}
-    (args.out / "table.json").write_text(json.dumps({"settings": settings, "rows": table}, indent=1) + "\n")
+    saved.write_text(json.dumps({"settings": settings, "rows": table}, indent=1) + "\n")
     plot(table, args.out / "table.png")
     counts = Counter(len(sets.record(o)["ref_T_world_obj"]) for o in evaluated)
     print(f"references per object: {dict(counts)}; table: {args.out / 'table.json'}, {args.out / 'table.png'}")
