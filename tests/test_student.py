@@ -80,12 +80,14 @@ def test_the_student_remembers_until_its_environment_is_done():
 
 @pytest.fixture(scope="module")
 def teacher(primitives_build, tmp_path_factory):
-    """A one-iteration teacher on the one-object build (what it knows does not matter here)."""
+    """A one-iteration teacher on the one-object build (what it knows does not matter here), on
+    pushes of its references, where a student must learn from it too."""
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("GOMP_DATA_CACHE", str(tmp_path_factory.mktemp("cache")))
         sets = shards.open(str(primitives_build(["cracker_box"], seed=5)))
         out = tmp_path_factory.mktemp("teacher") / "run"
-        teacher_train(sets, out, TeacherConfig(envs=2, iterations=1, save_interval=1, mini_batches=1), **ENV)
+        teacher_train(sets, out, TeacherConfig(envs=2, iterations=1, save_interval=1, mini_batches=1), **ENV,
+                      starts="perturbed", perturbation=0.5)
         yield sets, out / "teacher.pt"
 
 
@@ -95,6 +97,8 @@ def test_a_short_distillation_trains_the_student_on_the_papers_loss_and_resumes(
     config = StudentConfig(envs=2, iterations=2, save_interval=1)
     curve = train(sets, out, teacher_path, config, **ENV)
     assert [c["iteration"] for c in curve] == [0, 1]
+    record = json.loads((out / "student.json").read_text())
+    assert (record["starts"], record["perturbation"]) == ("perturbed", 0.5)  # the teacher's, not passed here
     assert all(c[k] > 0 for c in curve for k in ("action", "distance", "position", "rotation"))
     saved = torch.load(out / "model_1.pt", weights_only=False)
     labelled = read_policy(teacher_path)["actor_state_dict"]

@@ -26,7 +26,8 @@ from rsl_rl.runners import DistillationRunner
 
 from gomp.envs import GompEnv
 from gomp.modules.student import student_loss
-from gomp.runners.teacher import REST_SPEEDS, ended_episodes, read_policy, record, resumed, run_to, saved_config
+from gomp.runners.teacher import (REST_SPEEDS, TRAINING_STARTS, ended_episodes, read_policy, record, resumed, run_to,
+                                  saved_config, training_starts)
 from gomp_data.errors import ConfigError
 from gomp_data.files import atomic_path, atomic_write_text
 from gomp_data.plots import plot_losses
@@ -106,7 +107,8 @@ def runner_config(config: StudentConfig, teacher: dict) -> dict:
 def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig = StudentConfig(), resume: bool = False,
           progress: Callable[[int, dict], None] | None = None, **env_config) -> list[dict]:
     """Distil (or, with `resume`, continue distilling) the teacher at `teacher_path` into a
-    student in folder `out`, on the objects and starts the teacher trained on; returns the curve.
+    student in folder `out`, on the objects and starts the teacher trained on (where it acts as
+    it learnt to; `env_config` overrides them); returns the curve.
     With `resume`, the run's own configuration (`student.json`) holds, only `iterations` from `config`."""
     saved = out / "student.json"
     if resume and saved.exists():  # a continued run is the same run: its own settings, only the iterations new
@@ -118,7 +120,7 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
     env = GompEnv(sets, config.envs, objects=objects, seed=config.seed, partial_cloud=True,
-                  **({"max_rise": teacher.get("max_rise")} | teacher.get("env", {}) | env_config))
+                  **(training_starts(teacher) | teacher.get("env", {}) | env_config))
     env.set_stage(REST_SPEEDS[1], tuple(teacher["action_scale"]))
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics
@@ -131,6 +133,7 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, teacher: dict, config: Stud
            progress: Callable[[int, dict], None] | None) -> list[dict]:
     meta = {"task": "student", "graspsets": sets.url, "config": asdict(config), "env": teacher.get("env", {}),
             "teacher": {"iteration": teacher["iteration"], "graspsets": teacher["graspsets"]},
+            **{k: getattr(env.cfg, k) for k in TRAINING_STARTS},
             "split": sets.split().to_dict(), "training_objects": [o.object_id for o in env.objects],
             "action_scale": list(env.action_scale), "shards": {s["path"]: s["sha256"] for s in sets.shards}}
     atomic_write_text(out / "student.json", json.dumps(meta, indent=2) + "\n")

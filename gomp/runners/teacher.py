@@ -125,7 +125,8 @@ ENV_RECORDED = ("robot", "robot_site", "symmetric", "objective", "references", "
 """The environment settings a policy is evaluated and distilled with as it trained (`teacher.json`'s `env`)."""
 TRAINING_STARTS = ("starts", "perturbation", "max_rise", "episode_steps")
 """The environment settings that shape a training run's episodes, recorded in `teacher.json`
-beside the robot; evaluation and distillation take none of them but `max_rise`."""
+beside the robot. Distillation takes them (the student learns where the teacher is competent);
+evaluation takes none of them but `max_rise`: the paper's test starts from non-graspable poses."""
 
 
 def training_starts(settings: dict) -> dict:
