@@ -180,11 +180,16 @@ def eval_(
                                help="teacher: a Panda MJCF in place of the one the policy trained with."),
     robot_site: str = typer.Option("tcp", "--robot-site", help="teacher: --robot's end-effector site."),
     max_rise: float = typer.Option(None, "--max-rise", min=0.0,
-                                   help="teacher: only starts with a reference at most this much higher (m); default every "
-                                        "non-graspable start, whatever the training kept."),
+                                   help="teacher, student: only starts with a reference at most this much higher (m); "
+                                        "default every non-graspable start, whatever the training kept."),
+    starts: str = typer.Option("non-graspable", "--starts",
+                               help="teacher, student: non-graspable (the paper's test, whatever the training started "
+                                    "from), perturbed (references pushed aside) or mixed."),
+    perturbation: float = typer.Option(1.0, "--perturbation", min=0.0, max=1.0,
+                                       help="teacher, student: how far perturbed starts go, a share of 8 cm and 90°."),
     symmetric: bool = typer.Option(None, "--symmetric/--strict",
-                                   help="teacher: success up to each object's rotational symmetries, or against the "
-                                        "references as built; default as the policy trained."),
+                                   help="teacher, student: success up to each object's rotational symmetries, or against "
+                                        "the references as built; default as the policy trained."),
     refine: str = typer.Option(None, "--refine", help="student: refine the grasp at a stop with this SE(3)-diffusion "
                                                       "sampler on the partial cloud (se3dif-compact, the shipped one, or "
                                                       "a checkpoint file); default: execute the prediction."),
@@ -195,12 +200,14 @@ def eval_(
     closed loop (manipulate, stop, grasp)."""
     _check_task(task)
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
+    env_config = ({"max_rise": max_rise, "starts": starts, "perturbation": perturbation}
+                  | ({} if symmetric is None else {"symmetric": symmetric}))
     if task == "student":
-        _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed, refine)
+        _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed, refine,
+                      env_config)
     elif task == "teacher":
         _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,
-                      _robot(robot, robot_site) | {"max_rise": max_rise}
-                      | ({} if symmetric is None else {"symmetric": symmetric}))
+                      _robot(robot, robot_site) | env_config)
     else:
         _eval_field(checkpoint, graspsets, split or "test", out, poses, perturbed, seed)
 
@@ -225,7 +232,7 @@ def _policy_and_objects(read, checkpoint: Path, graspsets: str | None, split: st
 
 
 def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, seed: int,
-                  refine: str | None) -> None:
+                  refine: str | None, env_config: dict) -> None:
     import json
 
     from rich.table import Table
@@ -246,7 +253,7 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
         try:
             config = LoopConfig(episodes=episodes, refine=None if refine is None else RefineConfig(refine), seed=seed)
             report = evaluate(student, sets, objects, config,
-                              progress=lambda done, total: bar.update(task_id, completed=done, total=total))
+                              progress=lambda done, total: bar.update(task_id, completed=done, total=total), **env_config)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     json_path.parent.mkdir(parents=True, exist_ok=True)

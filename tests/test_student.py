@@ -126,9 +126,11 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
     assert "MSE(action)" in done.stdout and (tmp_path / "s" / "student.pt").is_file()
     report = tmp_path / "loop.json"
     loop = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt"),
-                           "--episodes", "2", "--json", str(report)], capture_output=True, text=True, env=env)
+                           "--episodes", "2", "--json", str(report), "--starts", "perturbed", "--perturbation", "0.5"],
+                          capture_output=True, text=True, env=env)
     assert loop.returncode == 0, loop.stderr
     result = json.loads(report.read_text())
+    assert (result["starts"], result["perturbation"]) == ("perturbed", 0.5)  # the task the student learnt, asked for
     for key in ("success_rate", "grasp_success_after_stop", "total_success_rate", "direct_grasp_success_rate", "average_time_s"):
         assert key in result["overall"] and key in result["objects"]["cracker_box"]
     assert result["overall"]["episodes"] == 2 and "stop when d̄ < 0.1 for 5 steps" in loop.stdout

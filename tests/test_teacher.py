@@ -97,6 +97,7 @@ def test_eval_runs_the_policy_and_reports_table_1s_columns(sets, trained, checkp
     assert {"success_rate", "average_time_s", "final_dbar"} <= set(report["overall"]) and "cracker_box" in report["objects"]
     counted = report["overall"]["episodes"] + len(report["unstable_episodes"])
     assert counted == 2 and report["objects"]["cracker_box"]["seen"] and report["unseen"]["episodes"] == 0
+    assert report["starts"] == "non-graspable"  # the paper's test, whatever the training started from
     assert (tmp_path / "eval.png").stat().st_size > 0 and "cracker_box" in result.stdout
 
 

@@ -1,8 +1,8 @@
 """The closed loop (paper §4.5 and Table 2, in simulation): the student manipulates until its own
 graspability says stop, then the predicted grasp is executed from the top.
 
-Each episode starts from a non-graspable resting pose, at the objects' own scale (the grasp
-trial's). Every step the student acts on its partial cloud and predicts d̄ and a grasp; when
+Each episode starts from a non-graspable resting pose (or the caller's starts), at the objects'
+own scale (the grasp trial's). Every step the student acts on its partial cloud and predicts d̄ and a grasp; when
 max(d̄ over the last K steps) < ε (`gomp.field.StoppingRule`) the episode stops there: the pose
 counts as a manipulation success when it is within the paper's tolerances of any reference and
 at rest, and the predicted grasp is tried in the library's top-down re-grasp trial (open
@@ -30,7 +30,7 @@ from gomp.field import EPSILON, WINDOW, StoppingRule, is_success
 from gomp.modules.grasp_refinement import GraspRefiner, RefineConfig
 from gomp.modules.graspability import grasp_poses
 from gomp.runners.teacher import REST_SPEEDS
-from gomp.runners.teacher_eval import quotas
+from gomp.runners.teacher_eval import episode_settings, quotas
 from gomp_data.errors import ConfigError
 from gomp_data.shards import GraspSets
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
@@ -66,11 +66,13 @@ def build_student(student: dict, obs) -> torch.nn.Module:
     return model.eval()
 
 
-def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopConfig = LoopConfig(), progress=None) -> dict:
-    """The report: overall, seen, unseen, per object, every episode, with ε and K;
-    `progress(done, total)` as episodes end, the total without the objects left out."""
+def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopConfig = LoopConfig(), progress=None,
+             **env_config) -> dict:
+    """The report: overall, seen, unseen, per object, every episode, with ε and K, in environments
+    as the student trained (`env_config` overriding: the starts, say); `progress(done, total)` as
+    episodes end, the total without the objects left out."""
     env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed, partial_cloud=True,
-                  end_at_success=False, scales=(1.0,), **student.get("env", {}))
+                  end_at_success=False, scales=(1.0,), **(student.get("env", {}) | env_config))
     try:
         env.set_stage(REST_SPEEDS[1], tuple(student["action_scale"]))
         params = RegraspParams.from_build(sets.manifest["build"])
@@ -78,13 +80,13 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
         refiner = GraspRefiner(config.refine, params.clearance) if config.refine else None
         episodes = _run(env, build_student(student, env.get_observations()), trials, quotas(env, config.episodes), config,
                         progress, refiner)
-        left_out = env.left_out
+        left_out, settings = env.left_out, episode_settings(env)
     finally:
         env.close()
     seen = set(student.get("training_objects", []))
     period = env.cfg.control_period
     return {"checkpoint_iteration": student["iteration"], "graspsets": sets.url, "epsilon": config.epsilon,
-            "window": config.window, "refine": asdict(config.refine) if config.refine else None,
+            "window": config.window, "refine": asdict(config.refine) if config.refine else None, **settings,
             "episodes_per_object": config.episodes, "left_out": left_out,
             "overall": summary(episodes, period), "seen": summary([e for e in episodes if e["object_id"] in seen], period),
             "unseen": summary([e for e in episodes if e["object_id"] not in seen], period),

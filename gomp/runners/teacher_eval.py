@@ -62,8 +62,7 @@ def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConf
     unstable = [e for e in episodes if e["unstable"]]
     episodes = [e for e in episodes if not e["unstable"]]
     report = {"checkpoint_iteration": policy["iteration"], "graspsets": sets.url, "control_period_s": env.cfg.control_period,
-              "max_rise": env.cfg.max_rise, "symmetric": env.cfg.symmetric,
-              "episodes_per_object": config.episodes, "left_out": left_out, "unstable_episodes": unstable,
+              **episode_settings(env), "episodes_per_object": config.episodes, "left_out": left_out, "unstable_episodes": unstable,
               "overall": summary(episodes, env.cfg.control_period),
               "seen": summary([e for e in episodes if e["object_id"] in seen], env.cfg.control_period),
               "unseen": summary([e for e in episodes if e["object_id"] not in seen], env.cfg.control_period),
@@ -71,6 +70,11 @@ def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConf
                           for o in sorted({e["object_id"] for e in episodes})},
               "episodes": episodes}
     return report, rows
+
+
+def episode_settings(env: GompEnv) -> dict:
+    """What an evaluation's episodes started from and were scored against, for its report."""
+    return {k: getattr(env.cfg, k) for k in ("starts", "perturbation", "max_rise", "symmetric")}
 
 
 def quotas(env: GompEnv, episodes: int) -> np.ndarray:
