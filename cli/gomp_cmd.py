@@ -190,6 +190,10 @@ def eval_(
     symmetric: bool = typer.Option(None, "--symmetric/--strict",
                                    help="teacher, student: success up to each object's rotational symmetries, or against "
                                         "the references as built; default as the policy trained."),
+    epsilon: float = typer.Option(None, "--epsilon", min=0.0,
+                                  help="student: the stopping rule's ε; default the student's own (chosen at the end of "
+                                       "its training, in its checkpoint)."),
+    window: int = typer.Option(None, "--window", min=1, help="student: the stopping rule's K; default the student's own."),
     refine: str = typer.Option(None, "--refine", help="student: refine the grasp at a stop with this SE(3)-diffusion "
                                                       "sampler on the partial cloud (se3dif-compact, the shipped one, or "
                                                       "a checkpoint file); default: execute the prediction."),
@@ -204,7 +208,7 @@ def eval_(
                   | ({} if symmetric is None else {"symmetric": symmetric}))
     if task == "student":
         _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed, refine,
-                      env_config)
+                      (epsilon, window), env_config)
     elif task == "teacher":
         _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,
                       _robot(robot, robot_site) | env_config)
@@ -232,7 +236,7 @@ def _policy_and_objects(read, checkpoint: Path, graspsets: str | None, split: st
 
 
 def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, seed: int,
-                  refine: str | None, env_config: dict) -> None:
+                  refine: str | None, stopping: tuple[float | None, int | None], env_config: dict) -> None:
     import json
 
     from rich.table import Table
@@ -251,7 +255,8 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
     with progress() as bar:
         task_id = bar.add_task("closed-loop episodes (drawing initial states first)", total=len(objects) * episodes)
         try:
-            config = LoopConfig(episodes=episodes, refine=None if refine is None else RefineConfig(refine), seed=seed)
+            config = LoopConfig(episodes=episodes, epsilon=stopping[0], window=stopping[1],
+                                refine=None if refine is None else RefineConfig(refine), seed=seed)
             report = evaluate(student, sets, objects, config,
                               progress=lambda done, total: bar.update(task_id, completed=done, total=total), **env_config)
         except (GompDataError, ValueError) as e:

@@ -23,6 +23,7 @@ from gomp.modules.student import StudentModel, student_loss
 from gomp.envs import GompEnv
 from gomp.runners.student import StudentConfig, train
 from gomp.runners.student_eval import LoopConfig, _run
+from gomp.runners.stopping_choice import EPSILONS, WINDOWS
 from gomp.runners.teacher import TeacherConfig, read_policy, train as teacher_train
 from gomp_data import shards
 from gomp_data.sim import RegraspParams, TopDownRegrasp
@@ -111,6 +112,12 @@ def test_a_short_distillation_trains_the_student_on_the_papers_loss_and_resumes(
     assert any(not torch.equal(saved["student_state_dict"][k], after["student_state_dict"][k]) for k in after["student_state_dict"])
     exported = torch.load(out / "student.pt", weights_only=False)
     assert exported["iteration"] == 2 and exported["obs_groups"]["student"] == ["proprio", "partial"]
+    stopping = exported["stopping"]  # chosen on the loop's traces: no validation object here, so the training one's
+    assert stopping["objects"] == ["cracker_box"] and stopping["starts"] == "perturbed" and len(stopping["grid"]) == 28
+    best = max(g["total_success_rate"] for g in stopping["grid"])
+    assert stopping["epsilon"] in EPSILONS and stopping["window"] in WINDOWS and stopping["episodes"] == 8
+    assert next(g for g in stopping["grid"] if (g["epsilon"], g["window"]) == (stopping["epsilon"], stopping["window"]))[
+        "total_success_rate"] == best
     assert (out / "curve.png").stat().st_size > 0 and json.loads((out / "student.json").read_text())["task"] == "student"
 
 
@@ -133,7 +140,13 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
     assert (result["starts"], result["perturbation"]) == ("perturbed", 0.5)  # the task the student learnt, asked for
     for key in ("success_rate", "grasp_success_after_stop", "total_success_rate", "direct_grasp_success_rate", "average_time_s"):
         assert key in result["overall"] and key in result["objects"]["cracker_box"]
-    assert result["overall"]["episodes"] == 2 and "stop when d̄ < 0.1 for 5 steps" in loop.stdout
+    own = torch.load(tmp_path / "s" / "student.pt", weights_only=False)["stopping"]
+    assert (result["epsilon"], result["window"]) == (own["epsilon"], own["window"])  # the student's own rule
+    assert result["overall"]["episodes"] == 2 and f"stop when d̄ < {own['epsilon']} for {own['window']} steps" in loop.stdout
+    told = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt"),
+                           "--episodes", "1", "--json", str(report), "--epsilon", "0.35", "--window", "2"],
+                          capture_output=True, text=True, env=env)
+    assert told.returncode == 0 and (json.loads(report.read_text())["epsilon"], json.loads(report.read_text())["window"]) == (0.35, 2)
     wrong = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(teacher_path)], capture_output=True, text=True, env=env)
     assert wrong.returncode == 2 and "not a student file" in " ".join((wrong.stdout + wrong.stderr).split())
     no_sampler = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt"), "--refine",

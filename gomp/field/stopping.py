@@ -7,10 +7,11 @@ import math
 import torch
 
 EPSILON = 0.1
-"""Stopping threshold on d̄ = d̃ / L. Ours, to be set from the transition validation; 0.1 L is
-about the paper's 5 cm success tolerance for a 0.5 m diagonal."""
+"""Stopping threshold on d̄ = d̃ / L for a student without its own (a trained one's is chosen from
+its closed loop, `gomp.runners.stopping_choice`); 0.1 L is about the paper's 5 cm success tolerance
+for a 0.5 m diagonal, and the field network's transition validation chose 0.091."""
 WINDOW = 5
-"""K, the stopping window (steps). Ours: a few control steps of consistently low distance."""
+"""K, the stopping window (steps), likewise: a few control steps of consistently low distance."""
 
 
 class StoppingRule:

@@ -26,6 +26,7 @@ from rsl_rl.runners import DistillationRunner
 
 from gomp.envs import GompEnv
 from gomp.modules.student import student_loss
+from gomp.runners.stopping_choice import ChoiceConfig, choose_stopping
 from gomp.runners.teacher import (REST_SPEEDS, TRAINING_STARTS, ended_episodes, read_policy, record, resumed, run_to,
                                   saved_config, training_starts)
 from gomp_data.errors import ConfigError
@@ -105,7 +106,8 @@ def runner_config(config: StudentConfig, teacher: dict) -> dict:
 
 
 def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig = StudentConfig(), resume: bool = False,
-          progress: Callable[[int, dict], None] | None = None, **env_config) -> list[dict]:
+          progress: Callable[[int, dict], None] | None = None, choice: ChoiceConfig = ChoiceConfig(),
+          **env_config) -> list[dict]:
     """Distil (or, with `resume`, continue distilling) the teacher at `teacher_path` into a
     student in folder `out`, on the objects and starts the teacher trained on (where it acts as
     it learnt to; `env_config` overrides them); returns the curve.
@@ -124,13 +126,13 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
     env.set_stage(REST_SPEEDS[1], tuple(teacher["action_scale"]))
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics
-            return _learn(env, sets, out, teacher, config, resume, progress)
+            return _learn(env, sets, out, teacher, config, resume, progress, choice, env_config)
     finally:
         env.close()
 
 
 def _learn(env: GompEnv, sets: GraspSets, out: Path, teacher: dict, config: StudentConfig, resume: bool,
-           progress: Callable[[int, dict], None] | None) -> list[dict]:
+           progress: Callable[[int, dict], None] | None, choice: ChoiceConfig, env_config: dict) -> list[dict]:
     meta = {"task": "student", "graspsets": sets.url, "config": asdict(config), "env": teacher.get("env", {}),
             "teacher": {"iteration": teacher["iteration"], "graspsets": teacher["graspsets"]},
             **{k: getattr(env.cfg, k) for k in TRAINING_STARTS},
@@ -152,7 +154,23 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, teacher: dict, config: Stud
 
     run_to(runner, config.iterations, done, after_iteration)
     write_curve(curve, out)
+    meta["stopping"] = chosen_stopping(runner.alg.get_policy(), sets, meta, choice, env_config)
+    atomic_write_text(out / "student.json", json.dumps(meta, indent=2) + "\n")
+    export(runner, cfg, meta, config.iterations - 1, out / POLICY)
     return curve
+
+
+def chosen_stopping(model, sets: GraspSets, meta: dict, choice: ChoiceConfig, env_config: dict) -> dict:
+    """ε and K for the trained student (`gomp.runners.stopping_choice`), on the build's validation
+    objects from the starts it trained on (`env_config` overriding), or on its training objects
+    where the build holds none."""
+    validation = [o for o in sets.split().side("validation") if o in sets.object_ids]
+    starts = {k: meta[k] for k in TRAINING_STARTS if k != "episode_steps"}  # the loop runs the paper's 300 steps
+    model.eval()
+    try:
+        return choose_stopping(model, sets, validation or meta["training_objects"], meta, choice, **(starts | env_config))
+    finally:
+        model.train()
 
 
 def export(runner: DistillationRunner, cfg: dict, meta: dict, iteration: int, path: Path) -> None:

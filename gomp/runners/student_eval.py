@@ -18,7 +18,7 @@ seen and unseen: `success_rate` (manipulation), `grasp_success_after_stop`,
 from __future__ import annotations
 
 import pickle
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,8 +41,11 @@ class LoopConfig:
     episodes: int = 20
     """Per object."""
     envs_per_object: int = 4
-    epsilon: float = EPSILON
-    window: int = WINDOW
+    epsilon: float | None = None
+    """ε of the stopping rule; None: the student's own (`gomp.runners.stopping_choice`, in its
+    checkpoint), or `gomp.field`'s default for a student without one."""
+    window: int | None = None
+    """K, likewise."""
     refine: RefineConfig | None = None
     """Refine the grasp at a stop with the sampler (None: execute the prediction, as the paper does)."""
     seed: int = 0
@@ -71,6 +74,9 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
     """The report: overall, seen, unseen, per object, every episode, with ε and K, in environments
     as the student trained (`env_config` overriding: the starts, say); `progress(done, total)` as
     episodes end, the total without the objects left out."""
+    own = student.get("stopping") or {"epsilon": EPSILON, "window": WINDOW}
+    config = replace(config, epsilon=own["epsilon"] if config.epsilon is None else config.epsilon,
+                     window=own["window"] if config.window is None else config.window)
     env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed, partial_cloud=True,
                   end_at_success=False, scales=(1.0,), **(student.get("env", {}) | env_config))
     try:
@@ -147,12 +153,17 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
 
 
 def _try(trials: dict[str, TopDownRegrasp], env: GompEnv, ids: np.ndarray, poses: np.ndarray, grasps: np.ndarray) -> np.ndarray:
-    """Whether each environment's predicted grasp holds its object at its pose (the trial, per object)."""
-    held = np.zeros(len(ids), dtype=bool)
+    """Whether each environment's predicted grasp holds its object at its pose."""
+    return try_grasps(trials, [env.slot[i].object_id for i in ids], poses[ids], grasps[ids])
+
+
+def try_grasps(trials: dict[str, TopDownRegrasp], object_ids: list[str], poses: np.ndarray, grasps: np.ndarray) -> np.ndarray:
+    """Whether each grasp (world frame) holds its object at its pose: the trial, one batch per object."""
+    held = np.zeros(len(object_ids), dtype=bool)
     for object_id, trial in trials.items():
-        mine = np.array([env.slot[i].object_id == object_id for i in ids])
+        mine = np.array([o == object_id for o in object_ids])
         if mine.any():
-            held[mine] = trial.run(poses[ids[mine]], grasps[ids[mine]])[1]
+            held[mine] = trial.run(poses[mine], grasps[mine])[1]
     return held
 
 
