@@ -194,6 +194,9 @@ def eval_(
                                   help="student: the stopping rule's ε; default the student's own (chosen at the end of "
                                        "its training, in its checkpoint)."),
     window: int = typer.Option(None, "--window", min=1, help="student: the stopping rule's K; default the student's own."),
+    no_stop: bool = typer.Option(False, "--no-stop",
+                                 help="student: evaluate it as the teacher is (the paper's Table 1 student row): episodes "
+                                      "end at a success, no stopping rule, no grasp."),
     refine: str = typer.Option(None, "--refine", help="student: refine the grasp at a stop with this SE(3)-diffusion "
                                                       "sampler on the partial cloud (se3dif-compact, the shipped one, or "
                                                       "a checkpoint file); default: execute the prediction."),
@@ -206,7 +209,12 @@ def eval_(
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
     env_config = ({"max_rise": max_rise, "starts": starts, "perturbation": perturbation}
                   | ({} if symmetric is None else {"symmetric": symmetric}))
-    if task == "student":
+    if task == "student" and no_stop:
+        from gomp.runners.student_eval import evaluate_manipulation, read_student
+
+        _eval_teacher(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), out, seed,
+                      env_config, read_student, evaluate_manipulation, "student")
+    elif task == "student":
         _eval_student(checkpoint, graspsets, split or "all", episodes, json_path or out.with_suffix(".json"), seed, refine,
                       (epsilon, window), env_config)
     elif task == "teacher":
@@ -284,18 +292,20 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
 
 
 def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes: int, json_path: Path, out: Path,
-                  seed: int, env_config: dict) -> None:
+                  seed: int, env_config: dict, read=None, evaluate=None, role: str = "teacher") -> None:
+    """The paper's Table 1 for a teacher, or with `read` and `evaluate` for a student run the same way."""
     import json
 
     from rich.table import Table
 
-    from gomp.runners.teacher_eval import EvalConfig, evaluate
+    from gomp.runners import teacher_eval
     from gomp.runners.teacher import read_policy
     from gomp_data.errors import GompDataError
     from gomp_data.render import render_episodes
 
-    policy, sets, objects = _policy_and_objects(read_policy, checkpoint, graspsets, split, "teacher")
-    config = EvalConfig(episodes=episodes, seed=seed)
+    evaluate = evaluate or teacher_eval.evaluate
+    policy, sets, objects = _policy_and_objects(read or read_policy, checkpoint, graspsets, split, role)
+    config = teacher_eval.EvalConfig(episodes=episodes, seed=seed)
     with progress() as bar:
         task_id = bar.add_task("episodes (drawing initial states first)", total=len(objects) * episodes)
         try:
@@ -307,7 +317,7 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
     render_episodes(rows, out.with_suffix(".png"))
     for object_id, reason in report["left_out"].items():
         warn(f"{object_id} left out: {reason}")
-    table = Table(title=f"teacher at iteration {report['checkpoint_iteration']}, {report['episodes_per_object']} episodes an object")
+    table = Table(title=f"{role} at iteration {report['checkpoint_iteration']}, {report['episodes_per_object']} episodes an object")
     for column in ("objects", "episodes", "success rate", "average time to success", "final d̄"):
         table.add_column(column, no_wrap=True)
 

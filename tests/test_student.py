@@ -147,6 +147,13 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
                            "--episodes", "1", "--json", str(report), "--epsilon", "0.35", "--window", "2"],
                           capture_output=True, text=True, env=env)
     assert told.returncode == 0 and (json.loads(report.read_text())["epsilon"], json.loads(report.read_text())["window"]) == (0.35, 2)
+    table1 = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt"), "--no-stop",
+                             "--episodes", "1", "--json", str(report), "--out", str(tmp_path / "strip")],
+                            capture_output=True, text=True, env=env)
+    assert table1.returncode == 0, table1.stderr
+    as_teacher = json.loads(report.read_text())  # Table 1's columns: no stop, no grasp
+    assert {"success_rate", "average_time_s", "final_dbar"} <= set(as_teacher["overall"]) and "epsilon" not in as_teacher
+    assert "student at iteration" in table1.stdout and (tmp_path / "strip.png").stat().st_size > 0
     wrong = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(teacher_path)], capture_output=True, text=True, env=env)
     assert wrong.returncode == 2 and "not a student file" in " ".join((wrong.stdout + wrong.stderr).split())
     no_sampler = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt"), "--refine",

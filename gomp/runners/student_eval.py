@@ -30,7 +30,8 @@ from gomp.field import EPSILON, WINDOW, StoppingRule, is_success
 from gomp.modules.grasp_refinement import GraspRefiner, RefineConfig
 from gomp.modules.graspability import grasp_poses
 from gomp.runners.teacher import REST_SPEEDS
-from gomp.runners.teacher_eval import episode_settings, quotas
+from gomp.runners.teacher_eval import EvalConfig, episode_settings, quotas
+from gomp.runners.teacher_eval import evaluate as teacher_evaluate
 from gomp_data.errors import ConfigError
 from gomp_data.shards import GraspSets
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
@@ -67,6 +68,14 @@ def build_student(student: dict, obs) -> torch.nn.Module:
     model = model_class(obs, student["obs_groups"], "student", 6, **cfg)
     model.load_state_dict(student["student_state_dict"])
     return model.eval()
+
+
+def evaluate_manipulation(student: dict, sets: GraspSets, objects: list[str], config: EvalConfig = EvalConfig(),
+                          progress=None, **env_config) -> tuple[dict, list[tuple]]:
+    """The student evaluated as the teacher is (the paper's Table 1 student row): episodes end at
+    a success, with no stopping rule and no grasp; `teacher_eval.evaluate`'s report and strip."""
+    return teacher_evaluate(student, sets, objects, config, progress, build_student,
+                            **({"partial_cloud": True} | env_config))
 
 
 def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopConfig = LoopConfig(), progress=None,

@@ -44,15 +44,17 @@ def build_actor(policy: dict, obs: TensorDict) -> torch.nn.Module:
 
 
 def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConfig = EvalConfig(),
-             progress=None, **env_config) -> tuple[dict, list[tuple]]:
+             progress=None, build=build_actor, **env_config) -> tuple[dict, list[tuple]]:
     """The report (overall, seen, unseen, per object, every episode) and the strip's rows, in
     environments with the robot of the policy's training (`env_config` overriding);
-    `progress(done, total)` after each episode, the total without the objects left out."""
+    `progress(done, total)` after each episode, the total without the objects left out. `build`
+    makes the acting network from the policy file and the observations (the student's, for
+    Table 1's student row)."""
     env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed,
                   **(policy.get("env", {}) | env_config))
     try:
         env.set_stage(REST_SPEEDS[1], tuple(policy["action_scale"]))
-        actor = build_actor(policy, env.get_observations())
+        actor = build(policy, env.get_observations())
         episodes, films = _run(env, actor, quotas(env, config.episodes), progress)
         rows = [(o.object_id, films[i]["hulls"], films[i]["frames"]) for i, o in enumerate(env.objects)]
         left_out = env.left_out
@@ -103,8 +105,9 @@ def _run(env: GompEnv, actor, quota: np.ndarray, progress) -> tuple[list[dict], 
         for i in due:
             seconds = int(env.episode_length_buf[i]) * env.cfg.control_period
             films[i]["frames"].append((state["T_obj"][i], _hand(state["T_tcp"][i]), f"{seconds:.0f} s"))
-        with torch.inference_mode():
+        with torch.no_grad():  # not inference mode: a recurrent actor's memory is zeroed in place at a reset
             obs, _, done, _ = env.step(actor(obs))
+        actor.reset(done)
         for episode in env.episodes:
             i = episode["env"]
             T_world_obj, T_world_tcp = episode.pop("T_world_obj"), episode.pop("T_world_tcp")
