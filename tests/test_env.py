@@ -419,3 +419,17 @@ def test_the_nearest_reference_oracle_and_the_ablations_set_the_field(build, mon
         first.close()
     with pytest.raises(ValueError, match="objective"):
         GompEnv(build, 1, objective="target", **CONFIG)
+
+
+def test_pushes_start_from_an_object_that_lands_graspable_every_time(build, monkeypatch, tmp_path):
+    """An object with no non-graspable start (here: none below a reference 1 m down) is left out
+    of the task, naming why, but a push of its references needs no such start."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path / "cache"))
+    with pytest.raises(ValueError, match="at most -1.0 m higher"):
+        GompEnv(build, 2, seed=3, max_rise=-1.0, **CONFIG)
+    pushes = GompEnv(build, 2, seed=3, max_rise=-1.0, starts="perturbed", **CONFIG)
+    try:
+        assert [o.object_id for o in pushes.objects] == ["cracker_box"] and not pushes.left_out
+        pushes.step(torch.zeros(2, 6))
+    finally:
+        pushes.close()

@@ -166,12 +166,13 @@ class GompEnv(VecEnv):
         sets = graspsets if isinstance(graspsets, shards.GraspSets) else shards.open(str(graspsets))
         regrasp = RegraspParams.from_build(sets.manifest["build"])
         candidates = [_Object(sets, object_id, self.cfg, regrasp) for object_id in (objects or sets.object_ids)]
-        self.objects = [o for o in candidates if len(o.initial.T_world_obj)]
+        self.objects = [o for o in candidates if len(o.initial.T_world_obj) or self.cfg.starts == "perturbed"]
         self.left_out = {o.object_id: f"none of its {o.initial.resting} resting poses is non-graspable"
                          + ("" if self.cfg.max_rise is None else f" with a reference at most {self.cfg.max_rise} m higher")
                          + " and outside the success tolerances of every reference"
-                         for o in candidates if not len(o.initial.T_world_obj)}
-        """Objects with nothing to start from (graspable however they land), with the reason."""
+                         for o in candidates if o not in self.objects}
+        """Objects with nothing to start from (graspable however they land), with the reason; pushes
+        of the references (`starts` "perturbed") start from every object."""
         if not self.objects:
             raise ValueError(f"no object to train on: {self.left_out}")
         layouts = {(o.scene.qpos, o.scene.dof, *o.scene.arm_qpos, *o.scene.arm_dof) for o in self.objects}
