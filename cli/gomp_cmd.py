@@ -276,7 +276,7 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
     table = Table(title=f"student at iteration {report['checkpoint_iteration']}: stop when d̄ < {report['epsilon']} "
                         f"for {report['window']} steps")
     for column in ("objects", "episodes", "manipulation", "grasp after stop", "total", "direct grasp", "time to a grasp"):
-        table.add_column(column, no_wrap=True)
+        table.add_column(column, no_wrap=column == "objects")  # the headers wrap: every column shows in 80 characters
 
     def rate(value) -> str:
         return "—" if value is None else f"{value:.1%}"
