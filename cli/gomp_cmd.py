@@ -275,7 +275,9 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
         warn(f"{object_id} left out: {reason}")
     table = Table(title=f"student at iteration {report['checkpoint_iteration']}: stop when d̄ < {report['epsilon']} "
                         f"for {report['window']} steps")
-    for column in ("objects", "episodes", "manipulation", "grasp after stop", "total", "direct grasp", "time to a grasp"):
+    refined = ["direct grasp, refined"] if report["refine"] else []
+    for column in ("objects", "episodes", "manipulation", "grasp after stop", "total", "direct grasp", *refined,
+                   "time to a grasp"):
         table.add_column(column, no_wrap=column == "objects")  # the headers wrap: every column shows in 80 characters
 
     def rate(value) -> str:
@@ -286,7 +288,8 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
         if s["episodes"]:
             time = "—" if s["average_time_s"] is None else f"{s['average_time_s']:.1f} s"
             table.add_row(name, str(s["episodes"]), rate(s["success_rate"]), rate(s["grasp_success_after_stop"]),
-                          rate(s["total_success_rate"]), rate(s["direct_grasp_success_rate"]), time)
+                          rate(s["total_success_rate"]), rate(s["direct_grasp_success_rate"]),
+                          *[rate(s["direct_grasp_refined_success_rate"])] * bool(refined), time)
     console.print(table)
     console.print(f"report {json_path}")
 

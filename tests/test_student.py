@@ -216,5 +216,7 @@ def test_a_stop_tries_the_grasp_the_sampler_refined(teacher, monkeypatch, tmp_pa
     finally:
         env.close()
     assert len(episodes) == 1 and episodes[0]["stopped"]
+    assert not episodes[0]["direct_grasp_success"]  # the scripted point holds nothing,
+    assert isinstance(episodes[0]["direct_grasp_refined_success"], bool)  # and the baseline is refined as the stop's grasp is
     T = np.array(episodes[0]["T_world_grasp"])
     assert np.allclose(T[:3, 2], [0, 0, -1]) and np.linalg.norm(T[:3, 3] - [0.5, 0.0, 0.1]) > 0.005

@@ -10,7 +10,8 @@ gripper clear of the object, close, lift, fingertips above the table). An episod
 the workspace or reaches 300 steps without stopping fails both. Beside it, the direct grasp: the
 student's first prediction tried at the initial pose, without manipulation. With `refine` the
 grasp tried at a stop is first refined by the SE(3)-diffusion sampler on the partial cloud
-(`gomp.modules.grasp_refinement`; the direct grasp is tried as predicted). Reported per object,
+(`gomp.modules.grasp_refinement`), and the direct grasp is tried both as predicted and refined
+(`direct_grasp_refined_success_rate`: the baseline with the same grasping). Reported per object,
 seen and unseen: `success_rate` (manipulation), `grasp_success_after_stop`,
 `total_success_rate`, `direct_grasp_success_rate`, `average_time_s` (to a stop that grasped).
 """
@@ -116,7 +117,12 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
     n = env.num_envs
     rule = StoppingRule(n, config.window, config.epsilon)
     count, started = np.zeros(n, dtype=int), np.ones(n, dtype=bool)
-    direct = np.zeros(n, dtype=bool)
+    direct, direct_refined = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+
+    def baseline(i: int) -> dict:
+        """The direct grasp refined, beside the predicted one, where the loop refines."""
+        return {"direct_grasp_refined_success": bool(direct_refined[i])} if refiner is not None else {}
+
     kept: list[dict] = []
     obs = env.get_observations()
     model.reset()
@@ -127,7 +133,12 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
         state = env.state()
         poses = state["T_obj"]
         if started.any():  # the direct grasp, at each new episode's first view
-            direct[started] = _try(trials, env, np.flatnonzero(started), poses, grasps)
+            first = np.flatnonzero(started)
+            direct[first] = _try(trials, env, first, poses, grasps)
+            if refiner is not None:
+                refined = grasps.copy()
+                refined[first] = np.stack([refiner(obs["partial"][i].numpy(), grasps[i]) for i in first])
+                direct_refined[first] = _try(trials, env, first, poses, refined)
             started[:] = False
         stop = (rule.update(dbar) & torch.from_numpy(count < quota)).numpy()
         ended = np.flatnonzero(stop)
@@ -139,13 +150,14 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
             held = _try(trials, env, ended, poses, grasps)
             for j, i in enumerate(ended):
                 kept.append(_episode(env, i, True, bool(at_rest[j]), bool(held[j]), bool(direct[i]), int(env.episode_length_buf[i]))
-                            | {"T_world_grasp": grasps[i].tolist()})
+                            | baseline(i) | {"T_world_grasp": grasps[i].tolist()})
             actions[torch.from_numpy(stop)] = 0.0  # reset below: this step's action is not theirs
         obs, _, done, _ = env.step(actions)
         for episode in env.episodes:  # left the workspace, timed out or blew up without stopping
             i = episode["env"]
             if count[i] < quota[i] and not stop[i]:
-                kept.append(_episode(env, i, False, False, False, bool(direct[i]), episode["steps"]) | {"unstable": episode["unstable"]})
+                kept.append(_episode(env, i, False, False, False, bool(direct[i]), episode["steps"]) | baseline(i)
+                            | {"unstable": episode["unstable"]})
         env.episodes.clear()
         finished = stop | done.numpy()
         count += finished & (count < quota)
@@ -193,4 +205,6 @@ def summary(episodes: list[dict], control_period: float) -> dict:
             "grasp_success_after_stop": float(np.mean([e["grasp_success"] for e in stopped])) if stopped else None,
             "total_success_rate": float(np.mean([e["grasp_success"] for e in episodes])),
             "direct_grasp_success_rate": float(np.mean([e["direct_grasp_success"] for e in episodes])),
-            "average_time_s": float(np.mean(times)) if times else None}
+            "average_time_s": float(np.mean(times)) if times else None} | (
+        {"direct_grasp_refined_success_rate": float(np.mean([e["direct_grasp_refined_success"] for e in episodes]))}
+        if "direct_grasp_refined_success" in episodes[0] else {})
