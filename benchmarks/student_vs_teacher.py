@@ -44,7 +44,7 @@ def pooled(objects: dict, ids: list[str], keys: tuple[str, ...]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--student", type=Path, required=True)
-    parser.add_argument("--teacher", type=Path, help="default: the one the student was distilled from, if given here")
+    parser.add_argument("--teacher", type=Path, help="the teacher the student was distilled from (its row left out without it)")
     parser.add_argument("--graspsets", help="default: the student's build")
     parser.add_argument("--episodes", type=int, default=20, help="per object")
     parser.add_argument("--starts", default="non-graspable")

@@ -289,7 +289,7 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
             time = "—" if s["average_time_s"] is None else f"{s['average_time_s']:.1f} s"
             table.add_row(name, str(s["episodes"]), rate(s["success_rate"]), rate(s["grasp_success_after_stop"]),
                           rate(s["total_success_rate"]), rate(s["direct_grasp_success_rate"]),
-                          *[rate(s["direct_grasp_refined_success_rate"])] * bool(refined), time)
+                          *([rate(s["direct_grasp_refined_success_rate"])] if refined else []), time)
     console.print(table)
     console.print(f"report {json_path}")
 

@@ -2,7 +2,9 @@
 the grid's best total success. (A trained student's choice, with real trials, is in test_student.py.)"""
 
 import numpy as np
+import pytest
 
+from gomp.field import EPSILON, WINDOW
 from gomp.runners.stopping_choice import Trace, choose, stop_steps
 
 
@@ -38,3 +40,12 @@ def test_the_choice_is_the_grid_pair_whose_stops_grasp_most_often():
     assert grid[(0.1, 3)]["total_success_rate"] == 1.0 and grid[(0.25, 3)]["total_success_rate"] == 0.5
     assert grid[(0.05, 1)]["stopped"] == 1 and grid[(0.05, 1)]["total_success_rate"] == 0.5
     assert (result["epsilon"], result["window"]) == (0.1, 3) and result["episodes"] == 2 and result["objects"] == ["box"]
+
+
+def test_without_a_stop_that_grasps_the_defaults_are_kept():
+    """Where no pair's stops hold, nothing tells the pairs apart: `gomp.field`'s rule, marked not
+    chosen; and with no episode there is nothing to choose from."""
+    result = choose([trace([0.05, 0.05, 0.05])], lambda pairs: np.zeros(len(pairs), dtype=bool))
+    assert (result["epsilon"], result["window"], result["chosen"]) == (EPSILON, WINDOW, False)
+    with pytest.raises(ValueError, match="no episode"):
+        choose([], lambda pairs: np.zeros(len(pairs), dtype=bool))

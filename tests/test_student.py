@@ -23,7 +23,8 @@ from gomp.modules.student import StudentModel, student_loss
 from gomp.envs import GompEnv
 from gomp.runners.student import StudentConfig, train
 from gomp.runners.student_eval import LoopConfig, _run
-from gomp.runners.stopping_choice import EPSILONS, WINDOWS
+from gomp.field import EPSILON, WINDOW
+from gomp.runners.stopping_choice import EPSILONS, WINDOWS, Trace, stop_steps
 from gomp.runners.teacher import TeacherConfig, read_policy, train as teacher_train
 from gomp_data import shards
 from gomp_data.sim import RegraspParams, TopDownRegrasp
@@ -115,9 +116,10 @@ def test_a_short_distillation_trains_the_student_on_the_papers_loss_and_resumes(
     stopping = exported["stopping"]  # chosen on the loop's traces: no validation object here, so the training one's
     assert stopping["objects"] == ["cracker_box"] and stopping["starts"] == "perturbed" and len(stopping["grid"]) == 28
     best = max(g["total_success_rate"] for g in stopping["grid"])
-    assert stopping["epsilon"] in EPSILONS and stopping["window"] in WINDOWS and stopping["episodes"] == 8
-    assert next(g for g in stopping["grid"] if (g["epsilon"], g["window"]) == (stopping["epsilon"], stopping["window"]))[
-        "total_success_rate"] == best
+    assert stopping["episodes"] == 8 and (stopping["epsilon"], stopping["window"]) in (
+        [(e, k) for e in EPSILONS for k in WINDOWS] if stopping["chosen"] else [(EPSILON, WINDOW)])
+    assert not stopping["chosen"] or next(g for g in stopping["grid"] if (g["epsilon"], g["window"]) == (
+        stopping["epsilon"], stopping["window"]))["total_success_rate"] == best > 0
     assert (out / "curve.png").stat().st_size > 0 and json.loads((out / "student.json").read_text())["task"] == "student"
 
 
@@ -196,6 +198,7 @@ def test_the_stopping_rule_ends_an_episode_exactly_when_its_window_holds(teacher
         env.close()
     stops = [e for e in episodes if e["env"] == 0]
     assert [e["stopped"] for e in stops] == [True, True] and [e["steps"] for e in stops] == [5, 5]  # below at 3, 4, 5
+    assert stop_steps([Trace("cracker_box", np.array(scripts[0]), *[None] * 3)], 0.1, 3) == [5]  # the choice's replay agrees
     never = [e for e in episodes if e["env"] == 1]
     assert len(never) == 1 and not never[0]["stopped"] and not never[0]["grasp_success"] and never[0]["steps"] == 12
 

@@ -7,8 +7,11 @@ runs each episode to its end without stopping, recording at every step its d̂, 
 object's pose and whether that pose is a manipulation success; every (ε, K) of a grid is then
 replayed on those traces through the same `StoppingRule`, the grasp at each replayed stop is
 tried in the top-down re-grasp trial, and the pair with the highest total success (stopped and
-held) is kept, ties going to the more precise stop, then to the shorter window. The choice and
-the whole grid go into the student's checkpoint.
+held) is kept, ties going to the more precise stop, then to the shorter window, then to the
+smaller ε. Where no stop of the grid grasps, nothing tells the pairs apart and `gomp.field`'s
+defaults are kept (`chosen` false). The choice and the whole grid go into the student's
+checkpoint (`gomp.runners.student.chosen_stopping` picks the objects: the validation split's,
+or the training objects where there are none).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 import torch
 
 from gomp.envs import GompEnv
-from gomp.field import StoppingRule, is_success
+from gomp.field import EPSILON, WINDOW, StoppingRule, is_success
 from gomp.modules.graspability import grasp_poses
 from gomp.runners.teacher import REST_SPEEDS
 from gomp.runners.student_eval import try_grasps
@@ -79,10 +82,11 @@ def record_traces(model, sets: GraspSets, objects: list[str], student: dict, con
             for i in np.flatnonzero(count < quota):
                 steps[i].append((dbar[i], success[i], state["T_obj"][i], grasps[i]))
             obs, _, done, _ = env.step(actions)
+            unstable = {e["env"] for e in env.episodes if e["unstable"]}  # counted, not kept, as in the loop
             env.episodes.clear()
             for i in np.flatnonzero(done.numpy() & (count < quota)):
-                d, s, p, g = map(np.array, zip(*steps[i]))
-                traces.append(Trace(env.slot[i].object_id, d, s, p, g))
+                if i not in unstable:
+                    traces.append(Trace(env.slot[i].object_id, *map(np.array, zip(*steps[i]))))
                 steps[i], count[i] = [], count[i] + 1
             model.reset(done)
         settings = episode_settings(env)
@@ -108,7 +112,9 @@ def stop_steps(traces: list[Trace], epsilon: float, window: int) -> list[int | N
 def choose(traces: list[Trace], held: Callable[[list[tuple[int, int]]], np.ndarray], epsilons=EPSILONS,
            windows=WINDOWS) -> dict:
     """The (ε, K) of the grid with the highest total success on `traces`, and the grid;
-    `held(pairs)` tries the grasps at (trace, step) pairs."""
+    `held(pairs)` tries the grasps at (trace, step) pairs. ValueError without a trace."""
+    if not traces:
+        raise ValueError("no episode to choose the stopping rule from")
     stops = {(e, k): stop_steps(traces, e, k) for k in windows for e in epsilons}
     pairs = sorted({(i, s) for found in stops.values() for i, s in enumerate(found) if s is not None})
     outcome = dict(zip(pairs, held(pairs))) if pairs else {}
@@ -120,9 +126,10 @@ def choose(traces: list[Trace], held: Callable[[list[tuple[int, int]]], np.ndarr
                      "manipulation_success": sum(bool(traces[i].success[s]) for i, s in stopped) / len(traces),
                      "grasp_success_after_stop": grasped / len(stopped) if stopped else None,
                      "total_success_rate": grasped / len(traces)})
-    best = max(grid, key=lambda g: (g["total_success_rate"], g["grasp_success_after_stop"] or 0.0, -g["window"]))
-    return {"epsilon": best["epsilon"], "window": best["window"], "episodes": len(traces),
-            "objects": sorted({t.object_id for t in traces}), "grid": grid}
+    best = max(grid, key=lambda g: (g["total_success_rate"], g["grasp_success_after_stop"] or 0.0, -g["window"], -g["epsilon"]))
+    chosen = best["total_success_rate"] > 0
+    return {"epsilon": best["epsilon"] if chosen else EPSILON, "window": best["window"] if chosen else WINDOW,
+            "chosen": chosen, "episodes": len(traces), "objects": sorted({t.object_id for t in traces}), "grid": grid}
 
 
 def choose_stopping(model, sets: GraspSets, objects: list[str], student: dict, config: ChoiceConfig = ChoiceConfig(),

@@ -25,6 +25,7 @@ from rsl_rl.algorithms import Distillation
 from rsl_rl.runners import DistillationRunner
 
 from gomp.envs import GompEnv
+from gomp.field import EPSILON, WINDOW
 from gomp.modules.student import student_loss
 from gomp.runners.stopping_choice import ChoiceConfig, choose_stopping
 from gomp.runners.teacher import (REST_SPEEDS, TRAINING_STARTS, ended_episodes, read_policy, record, resumed, run_to,
@@ -111,18 +112,21 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
     """Distil (or, with `resume`, continue distilling) the teacher at `teacher_path` into a
     student in folder `out`, on the objects and starts the teacher trained on (where it acts as
     it learnt to; `env_config` overrides them); returns the curve.
-    With `resume`, the run's own configuration (`student.json`) holds, only `iterations` from `config`."""
+    With `resume`, the run's own configuration and starts (`student.json`) hold, only `iterations`
+    from `config`."""
     saved = out / "student.json"
-    if resume and saved.exists():  # a continued run is the same run: its own settings, only the iterations new
-        config = saved_config(json.loads(saved.read_text()), config)
     teacher = read_policy(teacher_path)
+    starts = training_starts(teacher)
+    if resume and saved.exists():  # a continued run is the same run: its own settings, only the iterations new
+        record = json.loads(saved.read_text())
+        config, starts = saved_config(record, config), training_starts(record)  # a record without them: the defaults it ran
     objects = [i for i in teacher["training_objects"] if i in sets.object_ids]
     if not objects:
         raise ConfigError(f"{sets.url}: none of the teacher's training objects ({', '.join(teacher['training_objects'])})")
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
     env = GompEnv(sets, config.envs, objects=objects, seed=config.seed, partial_cloud=True,
-                  **(training_starts(teacher) | teacher.get("env", {}) | env_config))
+                  **(starts | teacher.get("env", {}) | env_config))
     env.set_stage(REST_SPEEDS[1], tuple(teacher["action_scale"]))
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics
@@ -162,13 +166,19 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, teacher: dict, config: Stud
 
 def chosen_stopping(model, sets: GraspSets, meta: dict, choice: ChoiceConfig, env_config: dict) -> dict:
     """ε and K for the trained student (`gomp.runners.stopping_choice`), on the build's validation
-    objects from the starts it trained on (`env_config` overriding), or on its training objects
-    where the build holds none."""
-    validation = [o for o in sets.split().side("validation") if o in sets.object_ids]
+    objects it did not train on, from the starts it trained on (`env_config` overriding), or on
+    its training objects where there are none. Where neither has a start to run, `gomp.field`'s
+    defaults with the reason: a finished training is not lost to its last step."""
+    validation = [o for o in sets.split().side("validation") if o in sets.object_ids and o not in meta["training_objects"]]
     starts = {k: meta[k] for k in TRAINING_STARTS if k != "episode_steps"}  # the loop runs the paper's 300 steps
     model.eval()
     try:
-        return choose_stopping(model, sets, validation or meta["training_objects"], meta, choice, **(starts | env_config))
+        for objects in ([validation] if validation else []) + [meta["training_objects"]]:
+            try:
+                return choose_stopping(model, sets, objects, meta, choice, **(starts | env_config))
+            except ValueError as e:  # no start on these objects, or no episode to choose from
+                reason = str(e)
+        return {"epsilon": EPSILON, "window": WINDOW, "chosen": False, "why": reason}
     finally:
         model.train()
 

@@ -82,8 +82,8 @@ def evaluate_manipulation(student: dict, sets: GraspSets, objects: list[str], co
 def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopConfig = LoopConfig(), progress=None,
              **env_config) -> dict:
     """The report: overall, seen, unseen, per object, every episode, with ε and K, in environments
-    as the student trained (`env_config` overriding: the starts, say); `progress(done, total)` as
-    episodes end, the total without the objects left out."""
+    with the student's robot and settings, from non-graspable starts unless `env_config` says
+    otherwise; `progress(done, total)` as episodes end, the total without the objects left out."""
     own = student.get("stopping") or {"epsilon": EPSILON, "window": WINDOW}
     config = replace(config, epsilon=own["epsilon"] if config.epsilon is None else config.epsilon,
                      window=own["window"] if config.window is None else config.window)
@@ -102,7 +102,7 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
     seen = set(student.get("training_objects", []))
     period = env.cfg.control_period
     return {"checkpoint_iteration": student["iteration"], "graspsets": sets.url, "epsilon": config.epsilon,
-            "window": config.window, "refine": asdict(config.refine) if config.refine else None, **settings,
+            "window": config.window, "stopping_chosen_on": {k: own.get(k) for k in ("objects", "starts", "perturbation")}, "refine": asdict(config.refine) if config.refine else None, **settings,
             "episodes_per_object": config.episodes, "left_out": left_out,
             "overall": summary(episodes, period), "seen": summary([e for e in episodes if e["object_id"] in seen], period),
             "unseen": summary([e for e in episodes if e["object_id"] not in seen], period),
@@ -133,7 +133,7 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
         state = env.state()
         poses = state["T_obj"]
         if started.any():  # the direct grasp, at each new episode's first view
-            first = np.flatnonzero(started)
+            first = np.flatnonzero(started & (count < quota))  # not those done with their quota
             direct[first] = _try(trials, env, first, poses, grasps)
             if refiner is not None:
                 refined = grasps.copy()

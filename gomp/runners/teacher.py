@@ -126,7 +126,8 @@ ENV_RECORDED = ("robot", "robot_site", "symmetric", "objective", "references", "
 TRAINING_STARTS = ("starts", "perturbation", "max_rise", "episode_steps")
 """The environment settings that shape a training run's episodes, recorded in `teacher.json`
 beside the robot. Distillation takes them (the student learns where the teacher is competent);
-evaluation takes none of them but `max_rise`: the paper's test starts from non-graspable poses."""
+evaluation takes none of them: the paper's test starts from every non-graspable pose unless the
+caller chooses other starts."""
 
 
 def training_starts(settings: dict) -> dict:
