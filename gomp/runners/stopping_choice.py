@@ -25,11 +25,9 @@ import torch
 from gomp.envs import GompEnv
 from gomp.field import EPSILON, WINDOW, StoppingRule, is_success
 from gomp.modules.graspability import grasp_poses
-from gomp.runners.teacher import REST_SPEEDS
-from gomp.runners.student_eval import try_grasps
+from gomp.runners.student_eval import grasp_trials, loop_env, try_grasps
 from gomp.runners.teacher_eval import episode_settings, quotas
 from gomp_data.shards import GraspSets
-from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
 
 EPSILONS = (0.025, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3)
 WINDOWS = (1, 3, 5, 10)
@@ -59,40 +57,32 @@ class Trace:
     """(T, 4, 4) the student's grasp, world frame."""
 
 
-def record_traces(model, sets: GraspSets, objects: list[str], student: dict, config: ChoiceConfig,
-                  **env_config) -> tuple[list[Trace], dict]:
-    """Run `model` (a built student) on `objects` without stopping, `config.episodes` an object;
-    the traces and what the episodes started from (`episode_settings`)."""
-    env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed, partial_cloud=True,
-                  end_at_success=False, scales=(1.0,), **(student.get("env", {}) | env_config))
-    try:
-        env.set_stage(REST_SPEEDS[1], tuple(student["action_scale"]))
-        quota, count = quotas(env, config.episodes), np.zeros(env.num_envs, dtype=int)
-        steps: list[list[tuple]] = [[] for _ in range(env.num_envs)]
-        traces: list[Trace] = []
-        obs = env.get_observations()
-        model.reset()
-        while (count < quota).any():
-            with torch.no_grad():
-                actions = model(obs)
-            state = env.state()
-            success = is_success(torch.from_numpy(state["T_obj"]), env.field.refs, *(
-                torch.from_numpy(np.linalg.norm(state[k], axis=1)) for k in ("linvel", "angvel")), env.field.mask).numpy()
-            dbar, grasps = model.graspability["dbar"].numpy(), grasp_poses(model.graspability)
-            for i in np.flatnonzero(count < quota):
-                steps[i].append((dbar[i], success[i], state["T_obj"][i], grasps[i]))
-            obs, _, done, _ = env.step(actions)
-            unstable = {e["env"] for e in env.episodes if e["unstable"]}  # counted, not kept, as in the loop
-            env.episodes.clear()
-            for i in np.flatnonzero(done.numpy() & (count < quota)):
-                if i not in unstable:
-                    traces.append(Trace(env.slot[i].object_id, *map(np.array, zip(*steps[i]))))
-                steps[i], count[i] = [], count[i] + 1
-            model.reset(done)
-        settings = episode_settings(env)
-    finally:
-        env.close()
-    return traces, settings
+def record_traces(env: GompEnv, model, episodes: int) -> list[Trace]:
+    """Run `model` (a built student) in the loop's environments `env` without stopping,
+    `episodes` an object; episodes MuJoCo found unstable are counted, not kept, as in the loop."""
+    quota, count = quotas(env, episodes), np.zeros(env.num_envs, dtype=int)
+    steps: list[list[tuple]] = [[] for _ in range(env.num_envs)]
+    traces: list[Trace] = []
+    obs = env.get_observations()
+    model.reset()
+    while (count < quota).any():
+        with torch.no_grad():
+            actions = model(obs)
+        state = env.state()
+        success = is_success(torch.from_numpy(state["T_obj"]), env.field.refs, *(
+            torch.from_numpy(np.linalg.norm(state[k], axis=1)) for k in ("linvel", "angvel")), env.field.mask).numpy()
+        dbar, grasps = model.graspability["dbar"].numpy(), grasp_poses(model.graspability)
+        for i in np.flatnonzero(count < quota):
+            steps[i].append((dbar[i], success[i], state["T_obj"][i], grasps[i]))
+        obs, _, done, _ = env.step(actions)
+        unstable = {e["env"] for e in env.episodes if e["unstable"]}
+        env.episodes.clear()
+        for i in np.flatnonzero(done.numpy() & (count < quota)):
+            if i not in unstable:
+                traces.append(Trace(env.slot[i].object_id, *map(np.array, zip(*steps[i]))))
+            steps[i], count[i] = [], count[i] + 1
+        model.reset(done)
+    return traces
 
 
 def stop_steps(traces: list[Trace], epsilon: float, window: int) -> list[int | None]:
@@ -135,9 +125,11 @@ def choose(traces: list[Trace], held: Callable[[list[tuple[int, int]]], np.ndarr
 def choose_stopping(model, sets: GraspSets, objects: list[str], student: dict, config: ChoiceConfig = ChoiceConfig(),
                     **env_config) -> dict:
     """ε and K for `model` from its traces on `objects`, the grasps tried in the re-grasp trial."""
-    traces, settings = record_traces(model, sets, objects, student, config, **env_config)
-    params = RegraspParams.from_build(sets.manifest["build"])
-    trials = {o: TopDownRegrasp(SimObject(sets.local_assets(o)), params) for o in objects}
+    env = loop_env(student, sets, objects, config.envs_per_object, config.seed, env_config)
+    try:
+        traces, trials, settings = record_traces(env, model, config.episodes), grasp_trials(env, sets), episode_settings(env)
+    finally:
+        env.close()
 
     def held(pairs: list[tuple[int, int]]) -> np.ndarray:
         return try_grasps(trials, [traces[i].object_id for i, _ in pairs], np.stack([traces[i].poses[t] for i, t in pairs]),

@@ -35,7 +35,7 @@ from gomp.runners.teacher_eval import EvalConfig, episode_settings, quotas
 from gomp.runners.teacher_eval import evaluate as teacher_evaluate
 from gomp_data.errors import ConfigError
 from gomp_data.shards import GraspSets
-from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
+from gomp_data.sim import RegraspParams, TopDownRegrasp
 
 
 @dataclass(frozen=True)
@@ -87,13 +87,10 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
     own = student.get("stopping") or {"epsilon": EPSILON, "window": WINDOW}
     config = replace(config, epsilon=own["epsilon"] if config.epsilon is None else config.epsilon,
                      window=own["window"] if config.window is None else config.window)
-    env = GompEnv(sets, len(objects) * config.envs_per_object, objects=objects, seed=config.seed, partial_cloud=True,
-                  end_at_success=False, scales=(1.0,), **(student.get("env", {}) | env_config))
+    env = loop_env(student, sets, objects, config.envs_per_object, config.seed, env_config)
     try:
-        env.set_stage(REST_SPEEDS[1], tuple(student["action_scale"]))
-        params = RegraspParams.from_build(sets.manifest["build"])
-        trials = {o.object_id: TopDownRegrasp(o.scene.obj, params) for o in env.objects}
-        refiner = GraspRefiner(config.refine, params.clearance) if config.refine else None
+        trials = grasp_trials(env, sets)
+        refiner = GraspRefiner(config.refine, RegraspParams.from_build(sets.manifest["build"]).clearance) if config.refine else None
         episodes = _run(env, build_student(student, env.get_observations()), trials, quotas(env, config.episodes), config,
                         progress, refiner)
         left_out, settings = env.left_out, episode_settings(env)
@@ -102,13 +99,30 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
     seen = set(student.get("training_objects", []))
     period = env.cfg.control_period
     return {"checkpoint_iteration": student["iteration"], "graspsets": sets.url, "epsilon": config.epsilon,
-            "window": config.window, "stopping_chosen_on": {k: own.get(k) for k in ("objects", "starts", "perturbation")}, "refine": asdict(config.refine) if config.refine else None, **settings,
+            "window": config.window, "stopping_chosen_on": {k: own.get(k) for k in ("objects", "starts", "perturbation")},
+            "refine": asdict(config.refine) if config.refine else None, **settings,
             "episodes_per_object": config.episodes, "left_out": left_out,
             "overall": summary(episodes, period), "seen": summary([e for e in episodes if e["object_id"] in seen], period),
             "unseen": summary([e for e in episodes if e["object_id"] not in seen], period),
             "objects": {o: summary([e for e in episodes if e["object_id"] == o], period) | {"seen": o in seen}
                         for o in sorted({e["object_id"] for e in episodes})},
             "episodes": episodes}
+
+
+def loop_env(student: dict, sets: GraspSets, objects: list[str], envs_per_object: int, seed: int, env_config: dict) -> GompEnv:
+    """The closed loop's environments: the student's robot and settings (`env_config` overriding),
+    partial clouds, the objects at their own scale (the grasp trial's), no end at a success (the
+    stopping rule ends an episode), the last curriculum stage."""
+    env = GompEnv(sets, len(objects) * envs_per_object, objects=objects, seed=seed, partial_cloud=True,
+                  end_at_success=False, scales=(1.0,), **(student.get("env", {}) | env_config))
+    env.set_stage(REST_SPEEDS[1], tuple(student["action_scale"]))
+    return env
+
+
+def grasp_trials(env: GompEnv, sets: GraspSets) -> dict[str, TopDownRegrasp]:
+    """The build's top-down re-grasp trial for each of the environments' objects."""
+    params = RegraspParams.from_build(sets.manifest["build"])
+    return {o.object_id: TopDownRegrasp(o.scene.obj, params) for o in env.objects}
 
 
 def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarray, config: LoopConfig, progress,
@@ -123,6 +137,12 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
         """The direct grasp refined, beside the predicted one, where the loop refines."""
         return {"direct_grasp_refined_success": bool(direct_refined[i])} if refiner is not None else {}
 
+    def refined(ids: np.ndarray, grasps: np.ndarray) -> np.ndarray:
+        """`grasps` with those of environments `ids` refined on their partial clouds."""
+        out = grasps.copy()
+        out[ids] = np.stack([refiner(obs["partial"][i].numpy(), grasps[i]) for i in ids])
+        return out
+
     kept: list[dict] = []
     obs = env.get_observations()
     model.reset()
@@ -136,15 +156,13 @@ def _run(env: GompEnv, model, trials: dict[str, TopDownRegrasp], quota: np.ndarr
             first = np.flatnonzero(started & (count < quota))  # not those done with their quota
             direct[first] = _try(trials, env, first, poses, grasps)
             if refiner is not None:
-                refined = grasps.copy()
-                refined[first] = np.stack([refiner(obs["partial"][i].numpy(), grasps[i]) for i in first])
-                direct_refined[first] = _try(trials, env, first, poses, refined)
+                direct_refined[first] = _try(trials, env, first, poses, refined(first, grasps))
             started[:] = False
         stop = (rule.update(dbar) & torch.from_numpy(count < quota)).numpy()
         ended = np.flatnonzero(stop)
         if len(ended):
             if refiner is not None:
-                grasps[ended] = np.stack([refiner(obs["partial"][i].numpy(), grasps[i]) for i in ended])
+                grasps = refined(ended, grasps)
             at_rest = is_success(torch.from_numpy(poses[ended]), env.field.refs[ended], *(
                 torch.from_numpy(np.linalg.norm(state[k][ended], axis=1)) for k in ("linvel", "angvel")), env.field.mask[ended])
             held = _try(trials, env, ended, poses, grasps)
