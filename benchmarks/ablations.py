@@ -2,14 +2,17 @@
 every row a teacher trained with the same budget, seeds and starts, evaluated the same way.
 
     .venv/bin/python benchmarks/ablations.py --graspsets OUT --out DIR [--objects a,b] [--iterations K] [--envs N]
-        [--starts non-graspable|perturbed|mixed] [--perturbation P] [--episodes E] [--oracle-episodes E2] [--rows r1,r2]
+        [--starts non-graspable|perturbed|mixed] [--perturbation P] [--references G] [--episodes E] [--oracle-episodes E2]
+        [--rows r1,r2]
 
 Rows (`ROWS`): GOMP (every reference, the soft minimum and the anchor); the goal-conditioned
 pose-reaching teacher (CORN/DyWA's objective: one reference drawn at each reset, the actor told
 it), scored at its own target, and the same policy as the multi-reference oracle (each start tried
 against every reference in turn, the best kept); the nearest-reference oracle (the target at every
-step the reference nearest the object); G = 1, 3, 5 references (the first by the build's order;
-the builds hold 10, `--num-references 20` builds more); the hard minimum (τ = 0); no anchor (λ = 0).
+step the reference nearest the object); G = 1, 3, 5 and 20 references (the first by the build's
+order; a build with `--num-references 20` holds 20, and `--references 10` keeps the paper's G for
+every other row); the hard minimum (τ = 0); no anchor (λ = 0). Every row starts from the same
+poses, chosen against all the build's references (`EnvConfig.references`).
 Each row's policy is evaluated from the starts it trained on, at the paper's at-rest speeds, on its
 training objects (seen) and on `--unseen` objects. DIR gets one run folder per row, `table.json`
 and `table.png` (success per row, seen and unseen). Rows already trained to K iterations in DIR are
@@ -37,6 +40,7 @@ ROWS = {
     "G=1": {"references": 1},
     "G=3": {"references": 3},
     "G=5": {"references": 5},
+    "G=20": {"references": 20},
     "hard-min": {"tau": 0.0},
     "no-anchor": {"lam": 0.0},
 }
@@ -113,6 +117,7 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=64)
     parser.add_argument("--starts", default="perturbed")
     parser.add_argument("--perturbation", type=float, default=0.3)
+    parser.add_argument("--references", type=int, help="G of every row but the G rows (default: all the build's)")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per object")
     parser.add_argument("--oracle-episodes", type=int, default=5, help="the multi-reference oracle's, per object and reference")
     parser.add_argument("--rows", default=",".join(list(ROWS) + ["multi-reference-oracle"]))
@@ -121,7 +126,7 @@ def main() -> None:
     sets = open_sets(args.graspsets)
     objects = args.objects.split(",") if args.objects else [i for i in sets.split().side("training") if i in sets.object_ids]
     evaluated = objects + [o for o in args.unseen.split(",") if o]
-    shared = {"starts": args.starts, "perturbation": args.perturbation}
+    shared = {"starts": args.starts, "perturbation": args.perturbation, "references": args.references}
     wanted = args.rows.split(",")
     saved = args.out / "table.json"
     table = json.loads(saved.read_text())["rows"] if saved.exists() else {}  # rows run again replace theirs
@@ -129,7 +134,7 @@ def main() -> None:
         row = "goal" if name == "multi-reference-oracle" else name
         env = shared | ROWS[row]
         policy = trained(sets, args.out / row, args.iterations, args.envs, args.seed, objects, env)
-        scoring = {k: v for k, v in env.items() if k in shared}  # the rest the policy file carries
+        scoring = {k: v for k, v in env.items() if k in ("starts", "perturbation")}  # the rest the policy file carries
         table[name] = (multi_reference_oracle(policy, sets, evaluated, args.oracle_episodes, args.seed, scoring)
                        if name == "multi-reference-oracle" else scored(policy, sets, evaluated, args.episodes, args.seed, scoring))
         print(f"{name}: seen {table[name]['seen']['success_rate']}, unseen {table[name]['unseen']['success_rate']}", flush=True)

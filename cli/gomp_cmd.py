@@ -49,6 +49,9 @@ def train(
     max_rise: float = typer.Option(None, "--max-rise", min=0.0,
                                    help="teacher: keep only starts with a reference whose centre of mass is at most this "
                                         "much higher (m): reachable by pushing and toppling; default every start."),
+    drop_region: float = typer.Option(None, "--drop-region", min=0.01,
+                                      help="teacher: drop the non-graspable starts within this half-width (m) of the point "
+                                           "under the gripper home; default the whole workspace (0.15)."),
     symmetric: bool = typer.Option(False, "--symmetric",
                                    help="teacher: references closed under each object's rotational symmetries (a cup "
                                         "turned about its axis is the same state); default the references as built."),
@@ -70,7 +73,7 @@ def train(
     if task == "teacher":
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
-                                                     "episode_steps": episode_steps, "symmetric": symmetric,
+                                                     "drop_region": drop_region, "episode_steps": episode_steps, "symmetric": symmetric,
                                                      "objective": objective, "references": references}
                        | {k: v for k, v in (("tau", tau), ("lam", lam)) if v is not None})
     elif task == "student":
@@ -187,6 +190,9 @@ def eval_(
                                     "from), perturbed (references pushed aside) or mixed."),
     perturbation: float = typer.Option(1.0, "--perturbation", min=0.0, max=1.0,
                                        help="teacher, student: how far perturbed starts go, a share of 8 cm and 90°."),
+    drop_region: float = typer.Option(None, "--drop-region", min=0.01,
+                                      help="teacher, student: non-graspable starts dropped within this half-width (m) of the "
+                                           "point under the gripper home; default the whole workspace (0.15)."),
     symmetric: bool = typer.Option(None, "--symmetric/--strict",
                                    help="teacher, student: success up to each object's rotational symmetries, or against "
                                         "the references as built; default as the policy trained."),
@@ -207,7 +213,7 @@ def eval_(
     closed loop (manipulate, stop, grasp)."""
     _check_task(task)
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
-    env_config = ({"max_rise": max_rise, "starts": starts, "perturbation": perturbation}
+    env_config = ({"max_rise": max_rise, "drop_region": drop_region, "starts": starts, "perturbation": perturbation}
                   | ({} if symmetric is None else {"symmetric": symmetric}))
     if task == "student" and no_stop:
         from gomp.runners.student_eval import evaluate_manipulation, read_student
@@ -275,21 +281,25 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
         warn(f"{object_id} left out: {reason}")
     table = Table(title=f"student at iteration {report['checkpoint_iteration']}: stop when d̄ < {report['epsilon']} "
                         f"for {report['window']} steps")
-    refined = ["direct grasp, refined"] if report["refine"] else []
-    for column in ("objects", "episodes", "manipulation", "grasp after stop", "total", "direct grasp", *refined,
-                   "time to a grasp"):
+    direct = "direct grasp (refined)" if report["refine"] else "direct grasp"
+    for column in ("objects", "episodes", "manipulation", "grasp after stop", "total", direct, "time to a grasp"):
         table.add_column(column, no_wrap=column == "objects")  # the headers wrap: every column shows in 80 characters
 
     def rate(value) -> str:
         return "—" if value is None else f"{value:.1%}"
+
+    def direct_rates(s: dict) -> str:
+        """The direct grasp's rate, and with --refine the refined one beside it (one column, so
+        that the table keeps to 80 characters)."""
+        plain = rate(s["direct_grasp_success_rate"])
+        return f"{plain} ({rate(s['direct_grasp_refined_success_rate'])})" if report["refine"] else plain
 
     for name, s in [(n, report[n]) for n in ("seen", "unseen", "overall")] + [
             (f"  {o} ({'seen' if s['seen'] else 'unseen'})", s) for o, s in report["objects"].items()]:
         if s["episodes"]:
             time = "—" if s["average_time_s"] is None else f"{s['average_time_s']:.1f} s"
             table.add_row(name, str(s["episodes"]), rate(s["success_rate"]), rate(s["grasp_success_after_stop"]),
-                          rate(s["total_success_rate"]), rate(s["direct_grasp_success_rate"]),
-                          *([rate(s["direct_grasp_refined_success_rate"])] if refined else []), time)
+                          rate(s["total_success_rate"]), direct_rates(s), time)
     console.print(table)
     console.print(f"report {json_path}")
 

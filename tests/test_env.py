@@ -295,6 +295,21 @@ def test_a_largest_rise_keeps_the_starts_a_topple_can_reach(env, build, monkeypa
         GompEnv(build, 2, seed=3, max_rise=0.01, **CONFIG)
 
 
+def test_a_drop_region_starts_the_object_nearer_the_gripper_home(env, build, monkeypatch, tmp_path):
+    """`drop_region` drops the starts within a smaller square about the point under the gripper
+    home: a box set down on an edge falls over, which moves it by up to half its size, but no
+    farther, and the starts lie nearer than the whole workspace's."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    near = GompEnv(build, 2, seed=3, drop_region=0.03, **CONFIG)
+    try:
+        off = np.abs(near.objects[0].initial.T_world_obj[:, :2, 3] - [0.5, 0.0]).max(1)
+        assert len(off) and off.max() < 0.03 + near.objects[0].diagonal / 2  # the drawing is at the object's own scale
+    finally:
+        near.close()
+    whole = np.abs(env.objects[0].initial.T_world_obj[:, :2, 3] - [0.5, 0.0]).max(1)
+    assert np.median(off) < np.median(whole) / 1.5, (off.max(), np.median(off), np.median(whole))
+
+
 def test_the_reach_term_can_measure_to_the_surface(build, monkeypatch, tmp_path):
     """With `reach_to="surface"` the reach term shapes the hand's distance to the nearest point
     of the object's cloud (the observation's, recomputed here from it), which is shorter than the
@@ -419,6 +434,33 @@ def test_the_nearest_reference_oracle_and_the_ablations_set_the_field(build, mon
         first.close()
     with pytest.raises(ValueError, match="objective"):
         GompEnv(build, 1, objective="target", **CONFIG)
+
+
+def test_every_reference_count_starts_from_the_same_poses(build, monkeypatch, tmp_path):
+    """The reference-count ablation changes the field and the success test, not the task: with
+    G = 1 the non-graspable starts are those of every reference, and the pushes start beside any
+    of the build's references (the same draws as with all of them), not beside the first alone."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path / "cache"))
+    every = GompEnv(build, 2, seed=3, max_rise=0.2, **CONFIG)
+    first = GompEnv(build, 2, seed=3, max_rise=0.2, references=1, **CONFIG)
+    try:
+        np.testing.assert_array_equal(first.objects[0].initial.T_world_obj, every.objects[0].initial.T_world_obj)
+        assert len(first.objects[0].refs) == 1 < len(every.objects[0].refs)
+    finally:
+        every.close()
+        first.close()
+    pushes = {}
+    for G in (None, 1):
+        env = GompEnv(build, 2, seed=3, starts="perturbed", references=G, **CONFIG)
+        try:
+            pushes[G] = np.stack([env._start(env.objects[0])[0] for _ in range(40)])
+            refs = env.objects[0].built[0]
+        finally:
+            env.close()
+    np.testing.assert_array_equal(pushes[1], pushes[None])
+    up = lambda T: T[..., 2, :3]  # noqa: E731  (the vertical in the object's frame: a push keeps it)
+    source = np.linalg.norm(up(pushes[1])[:, None] - up(refs)[None], axis=-1).argmin(1)
+    assert {tuple(np.round(up(refs)[i], 3)) for i in source} != {tuple(np.round(up(refs)[0], 3))}
 
 
 def test_pushes_start_from_an_object_that_lands_graspable_every_time(build, monkeypatch, tmp_path):

@@ -90,6 +90,9 @@ class EnvConfig:
     this much higher (m; `initial.least_rise`): pushes and topples can reach those, while lifting
     a flat object onto a higher face needs more friction than the contacts have (a book lying
     flat). None keeps every non-graspable start, the task as drawn."""
+    drop_region: float | None = None
+    """Half-width (m) of the square about the point under the gripper home where the non-graspable
+    starts are dropped (`InitialParams.region`); None: the field's whole workspace, ±15 cm."""
     symmetric: bool = False
     """Close each object's references under its rotational symmetries (`gomp.field.symmetry`):
     a cup turned about its own axis is the same state, so the field and the success test count it
@@ -107,7 +110,8 @@ class EnvConfig:
     reference in turn: the multi-reference oracle); None draws one at each reset."""
     references: int | None = None
     """Use each object's first G references by the build's selection order (the reference-count
-    ablation); None: all of them."""
+    ablation) in the field and the success test; None: all of them. The starts are chosen against
+    all of them, so that every G starts from the same poses."""
     tau: float = TAU
     """The soft minimum's temperature (m) for objective "graspability"; 0 is the hard minimum."""
     lam: float = LAMBDA
@@ -362,8 +366,8 @@ class GompEnv(VecEnv):
         """An episode's initial object pose at the object's own scale, and its kind (`EnvConfig.starts`)."""
         if self.cfg.starts == "non-graspable" or (self.cfg.starts == "mixed" and self.rng.random() < 0.5):
             return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy(), "non-graspable"
-        candidates = perturbed_references(obj.refs, PERTURBED_DRAWS, self.rng, self.cfg.perturbation)
-        near = near_a_reference(candidates, obj.references()[0])
+        candidates = perturbed_references(obj.built[0], PERTURBED_DRAWS, self.rng, self.cfg.perturbation)
+        near = near_a_reference(candidates, obj.references(every=True)[0])
         return candidates[int(np.argmin(near))].copy(), "perturbed"
 
     def state(self) -> dict[str, np.ndarray]:
@@ -411,25 +415,32 @@ class _Object:
         obj = SimObject(sets.local_assets(object_id))
         self.scene = ArmScene(obj, cfg.scales, cfg.timestep, cfg.robot, cfg.robot_site)
         self.object_id = object_id
-        self.refs = np.asarray(record["ref_T_world_obj"], dtype=np.float64)[:cfg.references]
-        self.initial = cached(record, obj, cfg.initial, regrasp, default_cache_dir() / "initial-states")
-        if cfg.max_rise is not None:
-            self.initial = within_rise(self.initial, self.refs, obj.mesh.center_mass, cfg.max_rise)
-        self.ref_grasps = np.asarray(record["ref_T_obj_grasp"], dtype=np.float64)[:cfg.references]
+        self.built = (np.asarray(record["ref_T_world_obj"], dtype=np.float64),
+                      np.asarray(record["ref_T_obj_grasp"], dtype=np.float64))
+        """Every reference the build made, with its grasp: what the starts are chosen against, so
+        that the reference-count ablation (`EnvConfig.references`) starts every G from the same
+        poses and only the field and the success test see the first G."""
+        self.refs, self.ref_grasps = (a[:cfg.references] for a in self.built)
         self.symmetries = symmetries(obj.mesh) if cfg.symmetric else np.eye(4)[None]
         """The object's rotational symmetries (`EnvConfig.symmetric`), or the identity alone."""
-        self.initial = outside(self.initial, self.references()[0])
+        params = replace(cfg.initial, region=cfg.drop_region)
+        self.initial = cached(record, obj, params, regrasp, default_cache_dir() / "initial-states")
+        if cfg.max_rise is not None:
+            self.initial = within_rise(self.initial, self.built[0], obj.mesh.center_mass, cfg.max_rise)
+        self.initial = outside(self.initial, self.references(every=True)[0])
         self.keypoints = np.asarray(record["keypoints"], dtype=np.float64)
         self.diagonal = float(np.linalg.norm(np.asarray(record["bbox_max"], dtype=np.float64) - record["bbox_min"]))
         self.points = np.asarray(record["observation_points"], dtype=np.float64)
         self.surface = surface_sample(obj.mesh)
         """The dense surface sample and normals the partial-cloud observer projects."""
 
-    def references(self, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    def references(self, scale: float = 1.0, every: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The references and their grasps (object frame) of the object at `scale`, closed under
         its symmetries: the scaled object rests as much higher as its centre of mass is, and a
-        grasp and a symmetry's centre in the object frame move with the scaled surface."""
-        refs, grasps, group = self.refs.copy(), self.ref_grasps.copy(), self.symmetries.copy()
+        grasp and a symmetry's centre in the object frame move with the scaled surface. The first
+        G (the field's), or with `every` all the build's (the starts')."""
+        refs, grasps = (a.copy() for a in (self.built if every else (self.refs, self.ref_grasps)))
+        group = self.symmetries.copy()
         refs[:, 2, 3] *= scale
         grasps[:, :3, 3] *= scale
         group[:, :3, 3] *= scale

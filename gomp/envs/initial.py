@@ -31,6 +31,10 @@ class InitialParams:
     grasps_tried: int = 16
     """Grasps tried per pose, those approaching most nearly from above."""
     seed: int = 0
+    region: float | None = None
+    """Half-width (m) of the square around the point under the gripper home where the drops fall;
+    None: the field's whole workspace (`WORKSPACE_XY`, ±15 cm), where a start lies a median
+    10–12 cm from the references (which sit 2–8 cm from that point)."""
 
 
 @dataclass
@@ -46,7 +50,7 @@ class InitialStates:
 def draw(record: dict, obj: SimObject, params: InitialParams, regrasp: RegraspParams) -> InitialStates:
     """Non-graspable resting poses of one object (its shard record and assets)."""
     rng = np.random.default_rng([params.seed, int(hashlib.sha256(obj.object_id.encode()).hexdigest()[:8], 16)])
-    poses = Settler(obj.xml).random_drops(obj.mesh.vertices, params.drops, rng, WORKSPACE_XY)
+    poses = Settler(obj.xml).random_drops(obj.mesh.vertices, params.drops, rng, drop_square(params.region))
     grasps = np.asarray(record["grasp_T_obj_grasp"], dtype=np.float64)[np.asarray(record["grasp_success"], dtype=bool)]
     graspable = np.zeros(len(poses), dtype=bool)
     if len(poses) and len(grasps):
@@ -57,6 +61,15 @@ def draw(record: dict, obj: SimObject, params: InitialParams, regrasp: RegraspPa
     kept = poses[~graspable]
     dbar = label(kept, record)[0] if len(kept) else np.zeros(0)
     return InitialStates(kept, dbar, len(poses))
+
+
+def drop_square(region: float | None) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((x min, x max), (y min, y max)) of the drops: `WORKSPACE_XY`, or the square of half-width
+    `region` about its centre."""
+    if region is None:
+        return WORKSPACE_XY
+    x, y = np.mean(WORKSPACE_XY, axis=1)
+    return (x - region, x + region), (y - region, y + region)
 
 
 def least_rise(starts: np.ndarray, refs: np.ndarray, com: np.ndarray) -> np.ndarray:

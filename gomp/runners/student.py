@@ -170,7 +170,7 @@ def chosen_stopping(model, sets: GraspSets, meta: dict, choice: ChoiceConfig, en
     its training objects where there are none. Where neither has a start to run, `gomp.field`'s
     defaults with the reason: a finished training is not lost to its last step."""
     validation = [o for o in sets.split().side("validation") if o in sets.object_ids and o not in meta["training_objects"]]
-    starts = {k: meta[k] for k in TRAINING_STARTS if k != "episode_steps"}  # the loop runs the paper's 300 steps
+    starts = {k: v for k, v in training_starts(meta).items() if k != "episode_steps"}  # the loop runs the paper's 300 steps
     model.eval()
     try:
         for objects in ([validation] if validation else []) + [meta["training_objects"]]:

@@ -111,7 +111,7 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
                  resume: bool) -> tuple[TeacherConfig, list[str] | None, dict]:
     """The configuration, objects and environment settings to train with: the caller's, or with
     `resume` and a `teacher.json` in `out`, the run's own (its PPO settings, objects, starts, their
-    perturbation and largest rise, episode length, robot) with only the iteration count from the caller, since a continued
+    perturbation, largest rise and drop region, episode length, robot) with only the iteration count from the caller, since a continued
     run must be the same run. Settings an older `teacher.json` lacks take today's defaults."""
     path = out / "teacher.json"
     if not (resume and path.exists()):
@@ -123,7 +123,7 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
 
 ENV_RECORDED = ("robot", "robot_site", "symmetric", "objective", "references", "tau", "lam")
 """The environment settings a policy is evaluated and distilled with as it trained (`teacher.json`'s `env`)."""
-TRAINING_STARTS = ("starts", "perturbation", "max_rise", "episode_steps")
+TRAINING_STARTS = ("starts", "perturbation", "max_rise", "drop_region", "episode_steps")
 """The environment settings that shape a training run's episodes, recorded in `teacher.json`
 beside the robot. Distillation takes them (the student learns where the teacher is competent);
 evaluation takes none of them: the paper's test starts from every non-graspable pose unless the

@@ -76,7 +76,7 @@ def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConf
 
 def episode_settings(env: GompEnv) -> dict:
     """What an evaluation's episodes started from and were scored against, for its report."""
-    return {k: getattr(env.cfg, k) for k in ("starts", "perturbation", "max_rise", "symmetric")}
+    return {k: getattr(env.cfg, k) for k in ("starts", "perturbation", "max_rise", "drop_region", "symmetric")}
 
 
 def quotas(env: GompEnv, episodes: int) -> np.ndarray:
