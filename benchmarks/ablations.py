@@ -3,7 +3,7 @@ every row a teacher trained with the same budget, seeds and starts, evaluated th
 
     .venv/bin/python benchmarks/ablations.py --graspsets OUT --out DIR [--objects a,b] [--iterations K] [--envs N]
         [--starts non-graspable|perturbed|mixed] [--perturbation P] [--references G] [--episodes E] [--oracle-episodes E2]
-        [--rows r1,r2]
+        [--rows r1,r2] [--schedule adaptive|fixed]
 
 Rows (`ROWS`): GOMP (every reference, the soft minimum and the anchor); the goal-conditioned
 pose-reaching teacher (CORN/DyWA's objective: one reference drawn at each reset, the actor told
@@ -47,11 +47,11 @@ ROWS = {
 """Each trained row's environment settings beside the shared ones."""
 
 
-def trained(sets, folder: Path, iterations: int, envs: int, seed: int, objects: list[str], env: dict) -> dict:
-    """The row's policy, trained to `iterations` in `folder` (resumed where a run stopped)."""
+def trained(sets, folder: Path, config: TeacherConfig, objects: list[str], env: dict) -> dict:
+    """The row's policy, trained to `config.iterations` in `folder` (resumed where a run stopped)."""
     done = latest_checkpoint(folder) if folder.is_dir() else None
-    if done is None or int(done.stem.split("_")[1]) < iterations - 1:
-        train(sets, folder, TeacherConfig(envs=envs, iterations=iterations, seed=seed), resume=done is not None,
+    if done is None or int(done.stem.split("_")[1]) < config.iterations - 1:
+        train(sets, folder, config, resume=done is not None,
               objects=objects, **env)
     return read_policy(folder / "teacher.pt")
 
@@ -122,6 +122,7 @@ def main() -> None:
     parser.add_argument("--oracle-episodes", type=int, default=5, help="the multi-reference oracle's, per object and reference")
     parser.add_argument("--rows", default=",".join(list(ROWS) + ["multi-reference-oracle"]))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--schedule", default=TeacherConfig.schedule, help="PPO's learning-rate schedule: adaptive or fixed")
     args = parser.parse_args()
     sets = open_sets(args.graspsets)
     objects = args.objects.split(",") if args.objects else [i for i in sets.split().side("training") if i in sets.object_ids]
@@ -133,7 +134,8 @@ def main() -> None:
     for name in wanted:
         row = "goal" if name == "multi-reference-oracle" else name
         env = shared | ROWS[row]
-        policy = trained(sets, args.out / row, args.iterations, args.envs, args.seed, objects, env)
+        config = TeacherConfig(envs=args.envs, iterations=args.iterations, seed=args.seed, schedule=args.schedule)
+        policy = trained(sets, args.out / row, config, objects, env)
         scoring = {k: v for k, v in env.items() if k in ("starts", "perturbation")}  # the rest the policy file carries
         table[name] = (multi_reference_oracle(policy, sets, evaluated, args.oracle_episodes, args.seed, scoring)
                        if name == "multi-reference-oracle" else scored(policy, sets, evaluated, args.episodes, args.seed, scoring))

@@ -1,6 +1,6 @@
 """Short PPO runs that tell what the teacher's learning lacks (BENCHMARKS.md, issue 18).
 
-    .venv/bin/python benchmarks/teacher_checks.py NAME ITERATIONS OVERRIDES [--graspsets OUT]
+    .venv/bin/python benchmarks/teacher_checks.py NAME ITERATIONS OVERRIDES [--graspsets OUT] [--objects a,b]
 
 OVERRIDES is JSON: "cfg" (TeacherConfig fields), "env" (EnvConfig fields; reward_weights
 defaults to the reach term alone, [1, 0]), "alg"/"actor"/"critic"/"runner" (merged into rsl_rl's
@@ -57,7 +57,7 @@ def with_sharpness(k2: float) -> None:
 
 
 def by_eighths(values: list[float]) -> list[float]:
-    return [round(float(np.mean(part)), 3) for part in np.array_split(np.asarray(values), EIGHTHS)]
+    return [float(f"{np.mean(part):.3g}") for part in np.array_split(np.asarray(values), EIGHTHS)]
 
 
 def episode_shares(curve: list[dict], key: str) -> list[tuple[float | None, int]]:
@@ -76,6 +76,7 @@ def main() -> None:
     parser.add_argument("iterations", type=int)
     parser.add_argument("overrides", type=json.loads)
     parser.add_argument("--graspsets", default="/tmp/prim-se3dif")
+    parser.add_argument("--objects", help="training objects (default: the build's training split)")
     args = parser.parse_args()
     over = args.overrides
     teacher.runner_config = configured(over)
@@ -85,13 +86,15 @@ def main() -> None:
     env["reward_weights"] = tuple(env["reward_weights"])
     out = Path("/tmp/teacher-checks") / args.name
     start = time.perf_counter()
-    curve = teacher.train(shards.open(args.graspsets), out, teacher.TeacherConfig(iterations=args.iterations, **over.get("cfg", {})), **env)
+    curve = teacher.train(shards.open(args.graspsets), out, teacher.TeacherConfig(iterations=args.iterations, **over.get("cfg", {})),
+                          objects=args.objects.split(",") if args.objects else None, **env)
     events = EventAccumulator(str(out))
     events.Reload()
     result = {"name": args.name, "iterations": args.iterations, "overrides": over, "wall_s": round(time.perf_counter() - start, 1),
               "episodes": sum(p["episodes"] for p in curve),
               "step_reach_m": by_eighths([e.value for e in events.Scalars("/step/reach_m")]),
-              "policy_std": by_eighths([e.value for e in events.Scalars("Model/mean_policy_std")])}
+              "policy_std": by_eighths([e.value for e in events.Scalars("Model/mean_policy_std")]),
+              "learning_rate": by_eighths([e.value for e in events.Scalars("Optimizer/learning_rate")])}
     result |= {key: episode_shares(curve, key) for key in ("success_rate", "tipped", "off_table", "final_reach_m")}
     print(json.dumps(result))
 

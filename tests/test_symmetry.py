@@ -9,7 +9,8 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from gomp.field import is_success
-from gomp.field.symmetry import CONTINUOUS_STEP, symmetric_references, symmetries
+import gomp.field.symmetry as symmetry
+from gomp.field.symmetry import CONTINUOUS_STEP, cached_symmetries, symmetric_references, symmetries
 
 ROUND = round(360 / CONTINUOUS_STEP)
 
@@ -35,6 +36,23 @@ def test_the_group_of_each_shape():
     assert len(symmetries(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=64))) == 2 * ROUND  # round and a flip
     assert len(symmetries(cup())) == ROUND
     assert len(symmetries(mug())) == 1
+
+
+def test_the_symmetries_are_searched_once_per_mesh_file(tmp_path, monkeypatch):
+    """The cache gives the search's own result, reads it back without searching again, and a
+    different mesh file is searched anew."""
+    files = {}
+    for name, mesh in (("cup", cup()), ("mug", mug())):
+        files[name] = tmp_path / f"{name}.obj"
+        mesh.export(files[name])
+    first = cached_symmetries(trimesh.load(files["cup"], force="mesh"), files["cup"], tmp_path / "cache")
+    assert len(first) == ROUND
+    searched = []
+    monkeypatch.setattr(symmetry, "symmetries", lambda mesh: searched.append(mesh) or np.eye(4)[None])
+    np.testing.assert_array_equal(cached_symmetries(trimesh.load(files["cup"], force="mesh"), files["cup"], tmp_path / "cache"), first)
+    assert not searched
+    cached_symmetries(trimesh.load(files["mug"], force="mesh"), files["mug"], tmp_path / "cache")
+    assert len(searched) == 1
 
 
 def test_each_symmetry_maps_the_surface_onto_itself():

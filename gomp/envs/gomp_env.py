@@ -41,7 +41,7 @@ from gomp.field import (LAMBDA, SUCCESS_BONUS, TAU, W_MANIP, W_REACH, Graspabili
 from gomp.envs.observations import WORKSPACE
 from gomp.envs.observer import PartialClouds, surface_sample
 from gomp.field.states import TURN, perturbed_references
-from gomp.field.symmetry import symmetric_references, symmetries
+from gomp.field.symmetry import cached_symmetries, symmetric_references
 from gomp_data import shards
 from gomp_data.files import default_cache_dir
 from gomp_data.gripper import TCP_Z
@@ -421,7 +421,8 @@ class _Object:
         that the reference-count ablation (`EnvConfig.references`) starts every G from the same
         poses and only the field and the success test see the first G."""
         self.refs, self.ref_grasps = (a[:cfg.references] for a in self.built)
-        self.symmetries = symmetries(obj.mesh) if cfg.symmetric else np.eye(4)[None]
+        self.symmetries = (cached_symmetries(obj.mesh, obj.assets / "mesh.obj", default_cache_dir() / "symmetries")
+                           if cfg.symmetric else np.eye(4)[None])
         """The object's rotational symmetries (`EnvConfig.symmetric`), or the identity alone."""
         params = replace(cfg.initial, region=cfg.drop_region)
         self.initial = cached(record, obj, params, regrasp, default_cache_dir() / "initial-states")

@@ -22,12 +22,16 @@ of `CONTINUOUS_STEP`.
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numpy as np
 import trimesh
 from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from gomp_data.files import atomic_path, canonical_json, sha256_file
 from gomp_data.poses import rotation_angle
 
 SAMPLES = 3000
@@ -97,6 +101,21 @@ def symmetries(mesh: trimesh.Trimesh, seed: int = 0, tolerance: float = TOLERANC
     else:
         generators += [[_turn(a, d, fit.centre) for d in ds] for a, ds in found[1:]]
     return _closure(generators)
+
+
+def cached_symmetries(mesh: trimesh.Trimesh, mesh_file: Path, folder: Path) -> np.ndarray:
+    """`symmetries` of `mesh` (read from `mesh_file`), from `folder` where the same file and
+    search settings found them before: the search costs about 2 s an object, and every
+    environment with symmetric references would pay it at its start."""
+    key = canonical_json({"mesh": sha256_file(mesh_file), "samples": SAMPLES, "tolerance": TOLERANCE,
+                          "quantile": QUANTILE, "step": CONTINUOUS_STEP})
+    path = Path(folder) / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
+    if path.exists():
+        return np.load(path)
+    found = symmetries(mesh)
+    with atomic_path(path, suffix=".npy") as partial:
+        np.save(partial, found)
+    return found
 
 
 def _candidate_axes(fit: _Fit) -> list[np.ndarray]:
