@@ -34,8 +34,8 @@ def configured(overrides: dict):
     """`teacher.runner_config` with the overrides merged in."""
     base = teacher.runner_config
 
-    def runner_config(config):
-        cfg = copy.deepcopy(base(config))
+    def runner_config(config, goal: bool = False):
+        cfg = copy.deepcopy(base(config, goal))
         for key in ("algorithm", "actor", "critic"):
             cfg[key].update(overrides.get("alg" if key == "algorithm" else key, {}))
         if cfg["actor"]["class_name"] == "MLPModel":

@@ -7,6 +7,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
 
 console = Console()
 err_console = Console(stderr=True)
@@ -33,6 +34,15 @@ def progress() -> Progress:
     """A bar with a description, a count and the elapsed time, on stderr."""
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     return Progress(*columns, console=err_console)
+
+
+def figures_table(title: str, columns: tuple[str, ...]) -> Table:
+    """A table whose cells fold rather than end in an ellipsis, so that on an 80-character
+    terminal every figure shows, and long object names and headers take two lines."""
+    table = Table(title=title)
+    for column in columns:
+        table.add_column(column, overflow="fold", ratio=2 if column == columns[0] else 1)
+    return table
 
 
 def open_sets(url: str):

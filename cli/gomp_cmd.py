@@ -4,7 +4,7 @@ from pathlib import Path
 
 import typer
 
-from gomp_data.cli.console import console, open_sets, progress, usage_error, warn
+from gomp_data.cli.console import console, figures_table, open_sets, progress, usage_error, warn
 
 app = typer.Typer(help="Train on graspable sets built by gomp-data.", no_args_is_help=True, add_completion=False)
 
@@ -253,8 +253,6 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
                   refine: str | None, stopping: tuple[float | None, int | None], env_config: dict) -> None:
     import json
 
-    from rich.table import Table
-
     from gomp.modules.grasp_refinement import RefineConfig
     from gomp.runners.student_eval import LoopConfig, evaluate, read_student
     from gomp_data.errors import GompDataError
@@ -279,11 +277,10 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
     json_path.write_text(json.dumps(report, indent=1) + "\n")
     for object_id, reason in report["left_out"].items():
         warn(f"{object_id} left out: {reason}")
-    table = Table(title=f"student at iteration {report['checkpoint_iteration']}: stop when d̄ < {report['epsilon']} "
-                        f"for {report['window']} steps")
-    direct = "direct grasp (refined)" if report["refine"] else "direct grasp"
-    for column in ("objects", "episodes", "manipulation", "grasp after stop", "total", direct, "time to a grasp"):
-        table.add_column(column, no_wrap=column == "objects")  # the headers wrap: every column shows in 80 characters
+    table = figures_table(f"student at iteration {report['checkpoint_iteration']}: stop when d̄ < {report['epsilon']} "
+                          f"for {report['window']} steps",
+                          ("objects", "episodes", "manipulation", "grasp after stop", "total",
+                           "direct grasp (refined)" if report["refine"] else "direct grasp", "time to a grasp"))
 
     def rate(value) -> str:
         return "—" if value is None else f"{value:.1%}"
@@ -309,8 +306,6 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
     """The paper's Table 1 for a teacher, or with `read` and `evaluate` for a student run the same way."""
     import json
 
-    from rich.table import Table
-
     from gomp.runners import teacher_eval
     from gomp.runners.teacher import read_policy
     from gomp_data.errors import GompDataError
@@ -330,9 +325,8 @@ def _eval_teacher(checkpoint: Path, graspsets: str | None, split: str, episodes:
     render_episodes(rows, out.with_suffix(".png"))
     for object_id, reason in report["left_out"].items():
         warn(f"{object_id} left out: {reason}")
-    table = Table(title=f"{role} at iteration {report['checkpoint_iteration']}, {report['episodes_per_object']} episodes an object")
-    for column in ("objects", "episodes", "success rate", "average time to success", "final d̄"):
-        table.add_column(column, no_wrap=True)
+    table = figures_table(f"{role} at iteration {report['checkpoint_iteration']}, {report['episodes_per_object']} episodes an object",
+                          ("objects", "episodes", "success rate", "average time to success", "final d̄"))
 
     def row(name: str, s: dict) -> None:
         if s["episodes"]:

@@ -124,6 +124,23 @@ def test_a_blocked_hand_does_not_wind_up_its_target(arm):
     assert up[-1][2] - down[-1][2] > 0.05
 
 
+def test_a_hand_box_keeps_the_hand_within_it(arm):
+    """Commanded 0.6 m along +x from the ready pose in 2 cm steps, a hand with a box stops at its
+    face (within the servo's lag), one without goes on past it."""
+    data = at(arm, robot.READY_Q)
+    start = tcp(data)[0]
+    box = (start - 0.3, start + [0.1, 0.3, 0.3])
+    ik = DiffIK(arm, box=box)
+    ik.reset(data)
+    boxed = run(arm, data, ik, (0.02, 0, 0), (0, 0, 0), 30)
+    assert np.all(ik.position[0] <= box[1] + 1e-12)
+    assert boxed[-1][0] < start[0] + 0.1 + 0.005 and boxed[-1][0] > start[0] + 0.1 - 0.01
+    free = at(arm, robot.READY_Q)
+    ik = DiffIK(arm)
+    ik.reset(free)
+    assert run(arm, free, ik, (0.02, 0, 0), (0, 0, 0), 30)[-1][0] > start[0] + 0.2
+
+
 def tcp_pose(model: mujoco.MjModel, q: np.ndarray) -> np.ndarray:
     data = mujoco.MjData(model)
     data.qpos[[model.joint(name).qposadr[0] for name in robot.JOINTS]] = q

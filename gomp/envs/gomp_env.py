@@ -74,6 +74,11 @@ class EnvConfig:
     object into the table sinks it up to 20 mm at 1/80 s, 5 mm at 1/200 s, which costs 1.3× per
     step (`benchmarks/arm_physics.py`, BENCHMARKS.md issue 18)."""
     control_period: float = 0.1
+    hand_box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    """(low, high) corners (m, world) the hand's commanded position is kept within, as a real
+    arm's workspace limits keep it over the table; None: anywhere the arm reaches. Exploration
+    without one carried the hand 0.6–0.85 m from the object by an episode's end (BENCHMARKS.md,
+    issue 18, check W)."""
     episode_steps: int = 300
     action_scale: tuple[float, float] = (0.06, 0.1)
     """m and rad per unit action; the action-scale stage sets (0.02, 0.03)."""
@@ -187,7 +192,7 @@ class GompEnv(VecEnv):
         self.substeps = round(self.cfg.control_period / self.cfg.timestep)
         self.models: list[mujoco.MjModel] = [o.scene.models[self.cfg.scales[0]] for o in self.slot]
         self.data = [mujoco.MjData(m) for m in self.models]
-        self.ik = DiffIK(self.models[0], count=num_envs)
+        self.ik = DiffIK(self.models[0], count=num_envs, box=self.cfg.hand_box)
         self.home_q = home_configuration(self.models[0])
         self.pool = ThreadPoolExecutor(self.cfg.threads or os.cpu_count())
         G = max(len(o.refs) * len(o.symmetries) for o in self.objects)

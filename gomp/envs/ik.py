@@ -31,8 +31,11 @@ CARRY = (0.01, 0.05)
 class DiffIK:
     """Joint targets for `count` arms whose models share one layout (the same site and joints)."""
 
-    def __init__(self, model: mujoco.MjModel, count: int = 1, damping: float = DAMPING) -> None:
+    def __init__(self, model: mujoco.MjModel, count: int = 1, damping: float = DAMPING,
+                 box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None) -> None:
         self.site = model.site(TCP_SITE).id
+        self.box = None if box is None else np.asarray(box, dtype=np.float64)
+        """(low, high) corners (m, world) the target position is kept within; None: anywhere."""
         joints = [model.joint(name) for name in JOINTS]
         self.qpos = np.array([j.qposadr[0] for j in joints])
         self.dofs = np.array([j.dofadr[0] for j in joints])
@@ -58,6 +61,8 @@ class DiffIK:
         position = np.stack([d.site_xpos[self.site] for d in datas])
         rotation = Rotation.from_matrix(np.stack([d.site_xmat[self.site] for d in datas]).reshape(-1, 3, 3))
         self.position = _within(self.position, position, CARRY[0]) + dpos
+        if self.box is not None:
+            self.position = np.clip(self.position, *self.box)
         left = _within((self.rotation * rotation.inv()).as_rotvec(), np.zeros(3), CARRY[1])
         self.rotation = Rotation.from_rotvec(drot) * Rotation.from_rotvec(left) * rotation
         error = np.concatenate([self.position - position, (self.rotation * rotation.inv()).as_rotvec()], axis=1)
