@@ -140,8 +140,8 @@ def main() -> None:
         table[name] = (multi_reference_oracle(policy, sets, evaluated, args.oracle_episodes, args.seed, scoring)
                        if name == "multi-reference-oracle" else scored(policy, sets, evaluated, args.episodes, args.seed, scoring))
         print(f"{name}: seen {table[name]['seen']['success_rate']}, unseen {table[name]['unseen']['success_rate']}", flush=True)
-    settings = vars(args) | {"out": str(args.out), "objects": objects, "evaluated": evaluated}
-    saved.write_text(json.dumps({"settings": settings, "rows": table}, indent=1) + "\n")
+        settings = vars(args) | {"out": str(args.out), "objects": objects, "evaluated": evaluated}
+        saved.write_text(json.dumps({"settings": settings, "rows": table}, indent=1) + "\n")  # each row as it ends
     plot(table, args.out / "table.png")
     counts = Counter(len(sets.record(o)["ref_T_world_obj"]) for o in evaluated)
     print(f"references per object: {dict(counts)}; table: {args.out / 'table.json'}, {args.out / 'table.png'}")
