@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from gomp.envs.gomp_env import EnvConfig, GompEnv
-from gomp.envs.initial import InitialParams, InitialStates, outside
+from gomp.envs.initial import InitialParams, InitialStates, least_rise, outside
 from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, pose_distance, reaching_reward, shaped_reward, total_reward
 from gomp.field.symmetry import symmetries
 from gomp_data import shards
@@ -441,10 +441,21 @@ def test_every_reference_count_starts_from_the_same_poses(build, monkeypatch, tm
     G = 1 the non-graspable starts are those of every reference, and the pushes start beside any
     of the build's references (the same draws as with all of them), not beside the first alone."""
     monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path / "cache"))
-    every = GompEnv(build, 2, seed=3, max_rise=0.2, **CONFIG)
-    first = GompEnv(build, 2, seed=3, max_rise=0.2, references=1, **CONFIG)
+    sets = shards.open(str(build))
+    com = SimObject(sets.local_assets("cracker_box")).mesh.center_mass
+    drawn = GompEnv(build, 1, seed=3, **CONFIG)
+    try:
+        starts, refs = drawn.objects[0].initial.T_world_obj, drawn.objects[0].built[0]
+    finally:
+        drawn.close()
+    to_all, to_first = least_rise(starts, refs, com), least_rise(starts, refs[:1], com)
+    bound = float(np.median(to_all))
+    assert (to_first <= bound).sum() < (to_all <= bound).sum()  # the first reference alone would keep fewer
+    every = GompEnv(build, 2, seed=3, max_rise=bound, **CONFIG)
+    first = GompEnv(build, 2, seed=3, max_rise=bound, references=1, **CONFIG)
     try:
         np.testing.assert_array_equal(first.objects[0].initial.T_world_obj, every.objects[0].initial.T_world_obj)
+        assert len(first.objects[0].initial.T_world_obj) == (to_all <= bound).sum()
         assert len(first.objects[0].refs) == 1 < len(every.objects[0].refs)
     finally:
         every.close()

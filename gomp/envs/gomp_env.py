@@ -372,7 +372,7 @@ class GompEnv(VecEnv):
         if self.cfg.starts == "non-graspable" or (self.cfg.starts == "mixed" and self.rng.random() < 0.5):
             return obj.initial.T_world_obj[self.rng.integers(len(obj.initial.T_world_obj))].copy(), "non-graspable"
         candidates = perturbed_references(obj.built[0], PERTURBED_DRAWS, self.rng, self.cfg.perturbation)
-        near = near_a_reference(candidates, obj.references(every=True)[0])
+        near = near_a_reference(candidates, obj.start_refs)
         return candidates[int(np.argmin(near))].copy(), "perturbed"
 
     def state(self) -> dict[str, np.ndarray]:
@@ -433,7 +433,10 @@ class _Object:
         self.initial = cached(record, obj, params, regrasp, default_cache_dir() / "initial-states")
         if cfg.max_rise is not None:
             self.initial = within_rise(self.initial, self.built[0], obj.mesh.center_mass, cfg.max_rise)
-        self.initial = outside(self.initial, self.references(every=True)[0])
+        self.start_refs = self.references(every=True)[0]
+        """All the build's references closed under the symmetries, at the object's own scale: the
+        poses a start must lie outside the success tolerances of."""
+        self.initial = outside(self.initial, self.start_refs)
         self.keypoints = np.asarray(record["keypoints"], dtype=np.float64)
         self.diagonal = float(np.linalg.norm(np.asarray(record["bbox_max"], dtype=np.float64) - record["bbox_min"]))
         self.points = np.asarray(record["observation_points"], dtype=np.float64)
