@@ -7,8 +7,9 @@ Builds `GompEnv` (teacher observations, rewards, IK, resets included) and steps 
 random actions; reports control steps per second (environments × steps / wall time, the
 median of 5 repeats), then the same step taken apart: the IK of every environment, the physics
 substeps across the threads, the observations (with `--partial-cloud`, the student's partial
-cloud among them, and alone), the field's reward and success. Also the time
-to draw the initial states (cached after the first run) and each object's non-graspable share.
+cloud among them, and alone, with the arm's occlusion and the part of it that is the arm's), the
+field's reward and success. Also the time to draw the initial states (cached after the first
+run) and each object's non-graspable share.
 """
 
 from __future__ import annotations
@@ -74,7 +75,12 @@ def main() -> None:
     parts = {"ik_ms": 1000 * timed(ik), "physics_ms": 1000 * timed(physics),
              "observations_ms": 1000 * timed(env.get_observations), "field_ms": 1000 * timed(lambda: env.field.step(poses))}
     if env.observer is not None:
-        parts["partial_cloud_ms"] = 1000 * timed(lambda: env.observer(poses))
+        geoms = [o.scene.arm_geoms for o in env.slot]
+        arm = env.arm.pose(env.data, geoms) if env.arm is not None else None
+        parts["partial_cloud_ms"] = 1000 * timed(lambda: env.observer(poses, arm))
+        if arm is not None:
+            parts["of_which_the_arm_ms"] = parts["partial_cloud_ms"] - 1000 * timed(lambda: env.observer(poses))
+            parts["arm_pose_ms"] = 1000 * timed(lambda: env.arm.pose(env.data, geoms))
     results = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores", "envs": n, "threads": env.cfg.threads or os.cpu_count(),
         "timestep": env.cfg.timestep, "substeps": env.substeps, "objects": [o.object_id for o in env.objects],

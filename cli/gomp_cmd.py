@@ -256,14 +256,8 @@ def _eval_student(checkpoint: Path, graspsets: str | None, split: str, episodes:
     from gomp.modules.grasp_refinement import RefineConfig
     from gomp.runners.student_eval import LoopConfig, evaluate, read_student
     from gomp_data.errors import GompDataError
-    from gomp_data.grasps.se3dif.checkpoints import checkpoint_params
 
     student, sets, objects = _policy_and_objects(read_student, checkpoint, graspsets, split, "student")
-    if refine is not None:
-        try:
-            checkpoint_params(refine)  # a clear error for a file that is not a sampler, before any episode
-        except GompDataError as e:
-            raise usage_error(f"--refine: {e}")
     with progress() as bar:
         task_id = bar.add_task("closed-loop episodes (drawing initial states first)", total=len(objects) * episodes)
         try:

@@ -22,7 +22,7 @@ from gomp.modules.graspability import targets
 from gomp.modules.student import StudentModel, student_loss
 from gomp.envs import GompEnv
 from gomp.runners.student import StudentConfig, train
-from gomp.runners.student_eval import LoopConfig, _run
+from gomp.runners.student_eval import LoopConfig, _run, loop_env
 from gomp.field import EPSILON, WINDOW
 from gomp.runners.stopping_choice import EPSILONS, WINDOWS, Trace, stop_steps
 from gomp.runners.teacher import TeacherConfig, read_policy, train as teacher_train
@@ -101,6 +101,11 @@ def test_a_short_distillation_trains_the_student_on_the_papers_loss_and_resumes(
     assert [c["iteration"] for c in curve] == [0, 1]
     record = json.loads((out / "student.json").read_text())
     assert (record["starts"], record["perturbation"]) == ("perturbed", 0.5)  # the teacher's, not passed here
+    assert record["env"]["arm_occlusion"] is True  # its cameras saw the arm, and its loop will
+    before = {"env": {k: v for k, v in record["env"].items() if k != "arm_occlusion"}, "action_scale": record["action_scale"]}
+    older = loop_env(before, sets, ["cracker_box"], 1, 0, ENV)
+    assert older.cfg.arm_occlusion is False  # a student from before the arm's occlusion is evaluated as it trained
+    older.close()
     assert all(c[k] > 0 for c in curve for k in ("action", "distance", "position", "rotation"))
     saved = torch.load(out / "model_1.pt", weights_only=False)
     labelled = read_policy(teacher_path)["actor_state_dict"]
@@ -140,6 +145,7 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
     assert loop.returncode == 0, loop.stderr
     result = json.loads(report.read_text())
     assert (result["starts"], result["perturbation"]) == ("perturbed", 0.5)  # the task the student learnt, asked for
+    assert result["arm_occlusion"] is True
     for key in ("success_rate", "grasp_success_after_stop", "total_success_rate", "direct_grasp_success_rate", "average_time_s"):
         assert key in result["overall"] and key in result["objects"]["cracker_box"]
     own = torch.load(tmp_path / "s" / "student.pt", weights_only=False)["stopping"]
@@ -160,7 +166,8 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
     assert wrong.returncode == 2 and "not a student file" in " ".join((wrong.stdout + wrong.stderr).split())
     no_sampler = subprocess.run([GOMP, "eval", "--task", "student", "--checkpoint", str(tmp_path / "s" / "student.pt"), "--refine",
                                  str(teacher_path)], capture_output=True, text=True, env=env)
-    assert no_sampler.returncode == 2 and "--refine" in no_sampler.stdout + no_sampler.stderr
+    told = " ".join((no_sampler.stdout + no_sampler.stderr).split())
+    assert no_sampler.returncode == 2 and "not a sampler checkpoint" in told and "Traceback" not in told, told
 
 
 class ScriptedGraspability:

@@ -40,6 +40,7 @@ from gomp.field import (LAMBDA, SUCCESS_BONUS, TAU, W_MANIP, W_REACH, Graspabili
                         total_reward)
 from gomp.envs.observations import WORKSPACE
 from gomp.envs.observer import PartialClouds, surface_sample
+from gomp.envs.occlusion import ArmShapes
 from gomp.field.states import TURN, perturbed_references
 from gomp.field.symmetry import cached_symmetries, symmetric_references
 from gomp_data import shards
@@ -146,6 +147,9 @@ class EnvConfig:
     partial_cloud: bool = False
     """Add the student's observation group `partial`: the three cameras' fused partial cloud of
     the object, 512 points with depth noise (`observer.PartialClouds`)."""
+    arm_occlusion: bool = True
+    """The arm hides what is behind it from the partial cloud's cameras (`occlusion`), as the
+    paper's cameras see the arm; False: the cameras see the object unobstructed."""
     robot: str | None = None
     """A Panda MJCF file in place of the project's arm (MuJoCo Menagerie's, say): `robot.add_robot_file`."""
     robot_site: str = TCP_SITE
@@ -186,6 +190,7 @@ class GompEnv(VecEnv):
             raise ValueError(f"no object to train on: {self.left_out}")
         layouts = {(o.scene.qpos, o.scene.dof, *o.scene.arm_qpos, *o.scene.arm_dof) for o in self.objects}
         assert len(layouts) == 1, "every scene lays out the object's free joint first, then the arm"
+        assert len({len(o.scene.arm_geoms) for o in self.objects}) == 1, "every scene has the same arm"
         self.slot = [self.objects[i % len(self.objects)] for i in range(num_envs)]
         self.rng = np.random.default_rng(seed)
         self.tcp_site = self.objects[0].scene.models[self.cfg.scales[0]].site(TCP_SITE).id
@@ -209,6 +214,7 @@ class GompEnv(VecEnv):
         """Each reference's grasp in the object frame, at the episode's scale [N, G, 4, 4]."""
         self.physics: list[Physics | None] = [None] * num_envs
         self.observer = PartialClouds(num_envs, seed=seed) if self.cfg.partial_cloud else None
+        self.arm = ArmShapes(self.models[0], self.slot[0].scene.arm_geoms) if self.cfg.arm_occlusion else None
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         self.rest_speeds, self.action_scale = self.cfg.rest_speeds, self.cfg.action_scale
         """The curriculum's current stage (`set_stage`)."""
@@ -254,7 +260,8 @@ class GompEnv(VecEnv):
                   "goal": np.concatenate([nearest[:, :3, 3], rotation_6d(nearest)], axis=1),
                   "graspability": np.concatenate([dbar, grasp[:, :3, 3], rotation_6d(grasp)], axis=1)}
         if self.observer is not None:
-            groups["partial"] = self.observer(state["T_obj"])[0]
+            arm = None if self.arm is None else self.arm.pose(self.data, [o.scene.arm_geoms for o in self.slot])
+            groups["partial"] = self.observer(state["T_obj"], arm)[0]
         return TensorDict({k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in groups.items()},
                           batch_size=[self.num_envs], device=self.device)
 

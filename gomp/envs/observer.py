@@ -12,17 +12,20 @@ looks up each camera's nearest direction, takes a random subset of the samples a
 keeps the seen ones inside the camera's image and the workspace (point by point only for an
 object near an edge of either), moves each along its ray by the depth noise and draws 512, as
 `partial_cloud` does. The clouds agree with the ray cast to
-about a pixel's footprint (BENCHMARKS.md, issue 19). The arm does not occlude (see
-`PartialClouds`).
+about a pixel's footprint (BENCHMARKS.md, issue 19). The arm moves, so what it hides is tested
+at each step instead (`occlusion`), where a caller passes its pose.
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 import torch
 import trimesh
 
 from gomp.envs.observations import CAMERAS, DEPTH_NOISE, WORKSPACE, Camera
+from gomp.envs.occlusion import ArmPose, hidden
 from gomp_data.shards import OBSERVATION_POINTS
 
 SAMPLES = 4096
@@ -85,6 +88,7 @@ class _Cameras:
         if any((c.width, c.height, c.fov_y_deg) != (first.width, first.height, first.fov_y_deg) for c in cameras):
             raise ValueError("the cameras must share one image size and field of view")
         self.eyes = torch.tensor(np.array([c.position for c in cameras]), dtype=torch.float32)  # [C,3]
+        self.axes = torch.tensor(np.array([c.axes() for c in cameras]), dtype=torch.float32)  # [C,3,3]: forward, right, up
         axes = np.concatenate([c.axes() for c in cameras])
         self.matrix = torch.tensor(axes, dtype=torch.float32).T  # [3,3C]: world → each camera's axes
         self.shift = torch.einsum("ck,kca->ca", self.eyes, self.matrix.view(3, len(cameras), 3)).reshape(-1)
@@ -110,10 +114,7 @@ class _Cameras:
 class PartialClouds:
     """Partial clouds of N environments' objects: `set_objects` gives environments their
     object's surface sample (its visibility table is computed once per distinct sample), a call
-    the poses. Torch on the CPU, float32.
-
-    The arm's occlusion is left out: the tables hold the object's own, and the arm moves; the
-    paper's student sees the arm in its cameras, ours sees the object unobstructed."""
+    the poses, and the arm's where it should hide what is behind it. Torch on the CPU, float32."""
 
     def __init__(self, num_envs: int, cameras: tuple[Camera, ...] = CAMERAS, count: int = OBSERVATION_POINTS,
                  depth_noise: float = DEPTH_NOISE, candidates: int = CANDIDATES, seed: int = 0) -> None:
@@ -124,8 +125,9 @@ class PartialClouds:
         self.low, self.high = (torch.tensor(bound, dtype=torch.float32) for bound in WORKSPACE)
         self.keys: list[bytes] = []
         """The distinct surface samples (their bytes), in the order of the tables below."""
-        self.points = self.centroids = self.radii = self.seen = None
-        """Per distinct sample: points [O,P,3], centroid [O,3], radius about it [O], visibility [O,K,P]."""
+        self.points = self.centroids = self.radii = self.corners = self.seen = None
+        """Per distinct sample: points [O,P,3], centroid [O,3], radius about it [O], the corners of
+        its bounding box [O,8,3], visibility [O,K,P]."""
         self.object = torch.zeros(num_envs, dtype=torch.long)
         """Each environment's sample (an index into the tables)."""
 
@@ -135,16 +137,20 @@ class PartialClouds:
         key = np.ascontiguousarray(points, dtype=np.float32).tobytes()
         if key not in self.keys:
             p, n = torch.as_tensor(points, dtype=torch.float32), torch.as_tensor(normals, dtype=torch.float32)
-            table = (p[None], p.mean(0)[None], (p - p.mean(0)).norm(dim=1).max()[None], visibility(p, n, self.directions)[None])
-            self.points, self.centroids, self.radii, self.seen = (
+            low, high = p.amin(0), p.amax(0)
+            corners = torch.where(torch.tensor(list(itertools.product((False, True), repeat=3))), high, low)
+            table = (p[None], p.mean(0)[None], (p - p.mean(0)).norm(dim=1).max()[None], corners[None],
+                     visibility(p, n, self.directions)[None])
+            self.points, self.centroids, self.radii, self.corners, self.seen = (
                 table if self.points is None else
-                (torch.cat([old, new]) for old, new in zip((self.points, self.centroids, self.radii, self.seen), table)))
+                (torch.cat([old, new]) for old, new in zip((self.points, self.centroids, self.radii, self.corners, self.seen), table)))
             self.keys.append(key)
         self.object[torch.as_tensor(env_ids)] = self.keys.index(key)
 
-    def __call__(self, T_world_obj: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def __call__(self, T_world_obj: np.ndarray | torch.Tensor, arm: ArmPose | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The clouds [N,count,3] (world frame) at poses [N,4,4], and how many candidate points
-        each environment's cameras saw [N] (0: an empty view, its cloud zeros)."""
+        each environment's cameras saw [N] (0: an empty view, its cloud zeros); with the arm's
+        pose, less the points it hides from each camera."""
         T = torch.as_tensor(T_world_obj, dtype=torch.float32)
         R, t = T[:, :3, :3], T[:, :3, 3]
         centre = torch.einsum("nij,nj->ni", R, self.centroids[self.object]) + t
@@ -163,6 +169,10 @@ class PartialClouds:
             world = torch.baddbmm(t[edge, None], local[edge], R[edge].transpose(1, 2))
             seen[edge] &= ((self.cameras.in_image(world) | whole[edge, None])
                            & ((world >= self.low) & (world <= self.high)).all(-1, keepdim=True))
+        if arm is not None:
+            world = torch.baddbmm(t[:, None], local, R.transpose(1, 2))
+            corners = torch.baddbmm(t[:, None], self.corners[self.object], R.transpose(1, 2))
+            seen &= ~hidden(self.cameras.eyes, self.cameras.axes, world, corners, arm, seen)
         return self._draw(local, R, t, seen)
 
     def _draw(self, local: torch.Tensor, R: torch.Tensor, t: torch.Tensor, seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

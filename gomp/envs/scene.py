@@ -48,6 +48,9 @@ class ArmScene:
         self.arm_ctrl = np.array([model.actuator(name).id for name in robot.JOINTS])
         self.object_geoms = np.flatnonzero((model.geom_bodyid == self.body) & (model.geom_contype > 0))
         self.table_geom = model.geom(TABLE).id
+        self.arm_geoms = np.flatnonzero((model.geom_bodyid != 0) & (model.geom_bodyid != self.body))
+        """The arm's geoms (every body's but the world's and the object's): what hides the object
+        from the student's cameras (`occlusion`)."""
 
     def _compile(self, scale: float, timestep: float) -> mujoco.MjModel:
         spec = object_spec(self.obj.xml, timestep)

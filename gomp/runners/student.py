@@ -117,16 +117,18 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
     saved = out / "student.json"
     teacher = read_policy(teacher_path)
     starts = training_starts(teacher)
+    seen = {}
     if resume and saved.exists():  # a continued run is the same run: its own settings, only the iterations new
         record = json.loads(saved.read_text())
         config, starts = saved_config(record, config), training_starts(record)  # a record without them: the defaults it ran
+        seen = {"arm_occlusion": record.get("env", {}).get("arm_occlusion", False)}  # a run from before saw past the arm
     objects = [i for i in teacher["training_objects"] if i in sets.object_ids]
     if not objects:
         raise ConfigError(f"{sets.url}: none of the teacher's training objects ({', '.join(teacher['training_objects'])})")
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
     env = GompEnv(sets, config.envs, objects=objects, seed=config.seed, partial_cloud=True,
-                  **(starts | teacher.get("env", {}) | env_config))
+                  **(starts | teacher.get("env", {}) | seen | env_config))
     env.set_stage(REST_SPEEDS[1], tuple(teacher["action_scale"]))
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics
@@ -137,7 +139,8 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
 
 def _learn(env: GompEnv, sets: GraspSets, out: Path, teacher: dict, config: StudentConfig, resume: bool,
            progress: Callable[[int, dict], None] | None, choice: ChoiceConfig, env_config: dict) -> list[dict]:
-    meta = {"task": "student", "graspsets": sets.url, "config": asdict(config), "env": teacher.get("env", {}),
+    meta = {"task": "student", "graspsets": sets.url, "config": asdict(config),
+            "env": teacher.get("env", {}) | {"arm_occlusion": env.cfg.arm_occlusion},
             "teacher": {"iteration": teacher["iteration"], "graspsets": teacher["graspsets"]},
             **{k: getattr(env.cfg, k) for k in TRAINING_STARTS},
             "split": sets.split().to_dict(), "training_objects": [o.object_id for o in env.objects],

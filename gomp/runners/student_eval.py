@@ -87,13 +87,14 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
     own = student.get("stopping") or {"epsilon": EPSILON, "window": WINDOW}
     config = replace(config, epsilon=own["epsilon"] if config.epsilon is None else config.epsilon,
                      window=own["window"] if config.window is None else config.window)
+    # the sampler first: a file that is not one fails before the initial states are drawn
+    refiner = GraspRefiner(config.refine, RegraspParams.from_build(sets.manifest["build"]).clearance) if config.refine else None
     env = loop_env(student, sets, objects, config.envs_per_object, config.seed, env_config)
     try:
         trials = grasp_trials(env, sets)
-        refiner = GraspRefiner(config.refine, RegraspParams.from_build(sets.manifest["build"]).clearance) if config.refine else None
         episodes = _run(env, build_student(student, env.get_observations()), trials, quotas(env, config.episodes), config,
                         progress, refiner)
-        left_out, settings = env.left_out, episode_settings(env)
+        left_out, settings = env.left_out, episode_settings(env) | {"arm_occlusion": env.cfg.arm_occlusion}
     finally:
         env.close()
     seen = set(student.get("training_objects", []))
@@ -111,10 +112,11 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
 
 def loop_env(student: dict, sets: GraspSets, objects: list[str], envs_per_object: int, seed: int, env_config: dict) -> GompEnv:
     """The closed loop's environments: the student's robot and settings (`env_config` overriding),
-    partial clouds, the objects at their own scale (the grasp trial's), no end at a success (the
-    stopping rule ends an episode), the last curriculum stage."""
+    partial clouds (the arm in them as the student trained: a student from before the arm's
+    occlusion saw none), the objects at their own scale (the grasp trial's), no end at a success
+    (the stopping rule ends an episode), the last curriculum stage."""
     env = GompEnv(sets, len(objects) * envs_per_object, objects=objects, seed=seed, partial_cloud=True,
-                  end_at_success=False, scales=(1.0,), **(student.get("env", {}) | env_config))
+                  end_at_success=False, scales=(1.0,), **({"arm_occlusion": False} | student.get("env", {}) | env_config))
     env.set_stage(REST_SPEEDS[1], tuple(student["action_scale"]))
     return env
 

@@ -1,0 +1,94 @@
+"""The arm's occlusion of the student's cameras (`gomp.envs.occlusion`): the segment tests on
+hand-made shapes, and what the arm hides against MuJoCo's own ray cast with the hand over a real
+object."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from gomp.envs.gomp_env import GompEnv
+from gomp.envs.initial import InitialParams
+from gomp.envs.observations import CAMERAS
+from gomp.envs.observer import PartialClouds
+from gomp.envs.occlusion import hidden, ray_cast_hidden, through_boxes, through_capsules
+
+CONFIG = dict(episode_steps=60, initial=InitialParams(drops=32, grasps_tried=8), threads=2, partial_cloud=True)
+
+
+def test_a_segment_is_hidden_by_a_capsule_or_box_it_passes_through_and_not_by_one_beside_or_beyond_it():
+    """In the shape's own frame: a capsule along z, a box about the origin."""
+    start = torch.tensor([-0.5, 0.0, 0.0]).expand(5, 3)
+    ends = torch.tensor([[0.5, 0.0, 0.0], [0.5, 0.0, 0.1], [0.5, 0.03, 0.0], [-0.1, 0.0, 0.0], [0.5, 0.0, 0.03]])
+
+    def each(*values: float) -> torch.Tensor:
+        return torch.tensor(values).expand(len(ends), len(values)).squeeze(-1)
+
+    # through its middle; through its axis off the middle; passing 0.015 beside it; ending before it; through it
+    assert through_capsules(start, ends, each(0.2), each(0.01)).tolist() == [True, True, False, False, True]
+    # a sphere of radius 0.02 at the origin
+    assert through_capsules(start, ends, each(0.0), each(0.02)).tolist() == [True, False, True, False, True]
+    assert through_boxes(start, ends, each(0.01, 0.01, 0.02)).tolist() == [True, False, False, False, True]
+    assert through_boxes(start, ends, each(0.01, 0.02, 0.01)).tolist() == [True, False, True, False, False]
+
+
+@pytest.fixture(scope="module")
+def build(primitives_build, tmp_path_factory):
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("GOMP_DATA_CACHE", str(tmp_path_factory.mktemp("cache")))
+        yield primitives_build(["cracker_box"], seed=5)
+
+
+def hand_over_the_object(env: GompEnv, steps: int = 25) -> None:
+    """Drive every hand to 2 cm over its object's top: the cameras' view of the top then runs
+    past the hand."""
+    for _ in range(steps):
+        state, cloud = env.state(), env.get_observations()["cloud"].double().numpy()
+        target = np.concatenate([state["T_obj"][:, :2, 3], cloud[..., 2].max(1, keepdims=True) + 0.02], axis=1)
+        action = np.zeros((env.num_envs, 6))
+        action[:, :3] = np.clip((target - state["tcp"]) / env.action_scale[0], -1, 1)
+        env.step(torch.as_tensor(action, dtype=torch.float32))
+
+
+def ray_hidden(env: GompEnv, i: int, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """MuJoCo's ray cast of which points [M,3] environment i's arm hides from each camera [M,C]."""
+    eyes = np.array([camera.position for camera in CAMERAS])
+    return ray_cast_hidden(env.models[i], env.data[i], env.slot[i].scene.body, eyes, points, margin)
+
+
+def test_the_arm_hides_what_mujocos_ray_cast_finds_behind_it(build, monkeypatch, tmp_path):
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    env = GompEnv(build, 2, seed=4, **CONFIG)
+    hand_over_the_object(env)
+    state = env.state()
+    T = torch.as_tensor(state["T_obj"], dtype=torch.float32)
+    local = env.observer.points[env.observer.object]  # every surface sample, object frame
+    world = torch.baddbmm(T[:, None, :3, 3], local, T[:, :3, :3].transpose(1, 2))
+    arm = env.arm.pose(env.data, [o.scene.arm_geoms for o in env.slot])
+    ours = hidden(env.observer.cameras.eyes, env.observer.cameras.axes, world, world, arm)
+    for i in range(2):
+        theirs = ray_hidden(env, i, world[i].double().numpy())
+        assert theirs.mean() > 0.02, "the hand hides too little of the object for the test to tell"
+        assert (ours[i].numpy() != theirs).mean() < 0.005, (i, (ours[i].numpy() != theirs).mean(), theirs.mean())
+    env.close()
+
+
+def test_a_partial_cloud_keeps_only_the_points_its_camera_sees_past_the_arm(build, monkeypatch, tmp_path):
+    """One camera's cloud with the hand over the object: given the arm's pose, none of its points
+    has an arm geom in front of it by MuJoCo's ray cast; without it, on the same state, some do."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    env = GompEnv(build, 2, seed=4, **CONFIG)
+    hand_over_the_object(env)
+    behind = ray_hidden(env, 0, env.get_observations()["cloud"][0].double().numpy()).mean(0)
+    camera = int(np.argmax(behind))  # the camera the hand hides most of the object from
+    one = PartialClouds(2, cameras=(CAMERAS[camera],), depth_noise=0.0)
+    for i in range(2):
+        one.set_objects(env.slot[i].surface[0] * env.physics[i].scale, env.slot[i].surface[1], [i])
+    arm = env.arm.pose(env.data, [o.scene.arm_geoms for o in env.slot])
+    blocked = {}
+    for name, given in (("arm", arm), ("none", None)):
+        cloud = one(env.state()["T_obj"], given)[0].double().numpy()
+        blocked[name] = [ray_hidden(env, i, cloud[i], margin=0.002)[:, camera].mean() for i in range(2)]
+    env.close()
+    assert max(blocked["arm"]) == 0.0 and min(blocked["none"]) > 0.01, blocked
