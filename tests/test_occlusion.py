@@ -4,6 +4,7 @@ object."""
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -57,9 +58,13 @@ def ray_hidden(env: GompEnv, i: int, points: np.ndarray, margin: float = 0.0) ->
     return ray_cast_hidden(env.models[i], env.data[i], env.slot[i].scene.body, eyes, points, margin)
 
 
-def test_the_arm_hides_what_mujocos_ray_cast_finds_behind_it(build, monkeypatch, tmp_path):
+@pytest.mark.parametrize("arm", ["project", "user"])
+def test_the_arm_hides_what_mujocos_ray_cast_finds_behind_it(arm, build, user_robot_file, monkeypatch, tmp_path):
+    """The project's arm, and a user's robot file with a mesh among its geoms (tested as its box)."""
     monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
-    env = GompEnv(build, 2, seed=4, **CONFIG)
+    theirs = {"robot": str(user_robot_file), "robot_site": "grip"} if arm == "user" else {}
+    env = GompEnv(build, 2, seed=4, **CONFIG, **theirs)
+    assert (arm == "user") == any(env.models[0].geom_type[env.slot[0].scene.arm_geoms] == mujoco.mjtGeom.mjGEOM_MESH)
     hand_over_the_object(env)
     state = env.state()
     T = torch.as_tensor(state["T_obj"], dtype=torch.float32)
