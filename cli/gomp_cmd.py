@@ -65,6 +65,9 @@ def train(
     lam: float = typer.Option(None, "--lam", min=0.0, help="teacher: the anchor term's weight; 0: no anchor; default gomp.field's 0.5."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
+    arm_occlusion: bool = typer.Option(True, "--arm-occlusion/--no-arm-occlusion",
+                                       help="student: the arm hides what is behind it from the cameras, as a real "
+                                            "camera sees it; --no-arm-occlusion: the object unobstructed."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Train on a build's graspable sets (its training split; the field is selected on its validation split)."""
@@ -77,7 +80,7 @@ def train(
                                                      "objective": objective, "references": references}
                        | {k: v for k, v in (("tau", tau), ("lam", lam)) if v is not None})
     elif task == "student":
-        _train_student(sets, out, teacher, envs, iterations, resume, seed)
+        _train_student(sets, out, teacher, envs, iterations, resume, seed, {"arm_occlusion": arm_occlusion})
     else:
         _train_field(sets, out, epochs, states, seed)
 
@@ -110,7 +113,8 @@ def _check_run_folder(out: Path, resume: bool, task: str) -> None:
         raise usage_error(f"--resume: no checkpoint (model_<iteration>.pt) in {out}")
 
 
-def _train_student(sets, out: Path, teacher: Path | None, envs: int, iterations: int, resume: bool, seed: int) -> None:
+def _train_student(sets, out: Path, teacher: Path | None, envs: int, iterations: int, resume: bool, seed: int,
+                   env_config: dict) -> None:
     from gomp.runners.student import StudentConfig, train as train_student
     from gomp_data.errors import GompDataError
 
@@ -126,7 +130,7 @@ def _train_student(sets, out: Path, teacher: Path | None, envs: int, iterations:
 
         try:
             curve = train_student(sets, out, teacher, StudentConfig(envs=envs, iterations=iterations, seed=seed),
-                                  resume=resume, progress=report)
+                                  resume=resume, progress=report, **env_config)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     last = curve[-1]

@@ -135,7 +135,8 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
                              capture_output=True, text=True, env=env)
     assert missing.returncode == 2 and "needs --teacher" in " ".join((missing.stdout + missing.stderr).split())
     done = subprocess.run([GOMP, "train", "--graspsets", sets.url, "--task", "student", "--teacher", str(teacher_path),
-                           "--out", str(tmp_path / "s"), "--envs", "2", "--iterations", "1"], capture_output=True, text=True, env=env)
+                           "--out", str(tmp_path / "s"), "--envs", "2", "--iterations", "1", "--no-arm-occlusion"],
+                          capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr
     assert "MSE(action)" in done.stdout and (tmp_path / "s" / "student.pt").is_file()
     report = tmp_path / "loop.json"
@@ -145,7 +146,7 @@ def test_the_cli_distils_and_says_what_is_missing(teacher, tmp_path):
     assert loop.returncode == 0, loop.stderr
     result = json.loads(report.read_text())
     assert (result["starts"], result["perturbation"]) == ("perturbed", 0.5)  # the task the student learnt, asked for
-    assert result["arm_occlusion"] is True
+    assert result["arm_occlusion"] is False  # as it trained
     for key in ("success_rate", "grasp_success_after_stop", "total_success_rate", "direct_grasp_success_rate", "average_time_s"):
         assert key in result["overall"] and key in result["objects"]["cracker_box"]
     own = torch.load(tmp_path / "s" / "student.pt", weights_only=False)["stopping"]

@@ -112,23 +112,23 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
     """Distil (or, with `resume`, continue distilling) the teacher at `teacher_path` into a
     student in folder `out`, on the objects and starts the teacher trained on (where it acts as
     it learnt to; `env_config` overrides them); returns the curve.
-    With `resume`, the run's own configuration and starts (`student.json`) hold, only `iterations`
-    from `config`."""
+    With `resume`, the run's own configuration, starts and cameras (`student.json`) hold, only
+    `iterations` from `config`."""
     saved = out / "student.json"
     teacher = read_policy(teacher_path)
     starts = training_starts(teacher)
-    seen = {}
     if resume and saved.exists():  # a continued run is the same run: its own settings, only the iterations new
         record = json.loads(saved.read_text())
         config, starts = saved_config(record, config), training_starts(record)  # a record without them: the defaults it ran
-        seen = {"arm_occlusion": record.get("env", {}).get("arm_occlusion", False)}  # a run from before saw past the arm
+        # and the cameras it trained with (a run from before the arm's occlusion saw past the arm)
+        env_config = env_config | {"arm_occlusion": record.get("env", {}).get("arm_occlusion", False)}
     objects = [i for i in teacher["training_objects"] if i in sets.object_ids]
     if not objects:
         raise ConfigError(f"{sets.url}: none of the teacher's training objects ({', '.join(teacher['training_objects'])})")
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
     env = GompEnv(sets, config.envs, objects=objects, seed=config.seed, partial_cloud=True,
-                  **(starts | teacher.get("env", {}) | seen | env_config))
+                  **(starts | teacher.get("env", {}) | env_config))
     env.set_stage(REST_SPEEDS[1], tuple(teacher["action_scale"]))
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics
