@@ -8,8 +8,8 @@ ray cast, on states where the hand is at the object.
 The hand-coded pusher of `scripted_push.py` drives every environment's hand from home down to its
 object and pushes it (near-push starts), so the steps cover the approach, the contact and the
 lift. At each step: the partial clouds of all N environments with the arm's pose and without
-(median of 3 calls each), the time to read the arm's pose from the MjData, and the share of the
-candidate points the cameras saw that the arm hid. Every tenth step, a few environments' whole
+(median of 3 calls each, on the same candidates), the time to read the arm's pose from the
+MjData, and the share of the candidate points the cameras saw that the arm hid. Every tenth step, a few environments' whole
 surface samples are put to MuJoCo's ray cast (`ray_cast_hidden`) and to `hidden`: the share of
 (point, camera) pairs on which the two disagree.
 """
@@ -87,8 +87,14 @@ def main() -> None:
         state = env.state()
         T = state["T_obj"]
         read_ms, arm = median_ms(lambda: env.arm.pose(env.data, geoms))
-        with_ms, (_, seen_with) = median_ms(lambda: env.observer(T, arm))
-        without_ms, (_, seen_without) = median_ms(lambda: env.observer(T))
+        draw = env.observer.generator.get_state()  # both calls try the same candidates
+
+        def clouds(given):
+            env.observer.generator.set_state(draw)
+            return env.observer(T, given)
+
+        with_ms, (_, seen_with) = median_ms(lambda: clouds(arm))
+        without_ms, (_, seen_without) = median_ms(lambda: clouds(None))
         near = np.linalg.norm(state["tcp"] - T[:, :3, 3], axis=1) < 0.15
         hid = 1 - seen_with.double() / seen_without.double().clamp_min(1)
         rows.append({"step": step, "ms_with_arm": round(with_ms, 2), "ms_without": round(without_ms, 2),

@@ -65,9 +65,9 @@ def train(
     lam: float = typer.Option(None, "--lam", min=0.0, help="teacher: the anchor term's weight; 0: no anchor; default gomp.field's 0.5."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
-    arm_occlusion: bool = typer.Option(True, "--arm-occlusion/--no-arm-occlusion",
-                                       help="student: the arm hides what is behind it from the cameras, as a real "
-                                            "camera sees it; --no-arm-occlusion: the object unobstructed."),
+    arm_occlusion: bool = typer.Option(None, "--arm-occlusion/--no-arm-occlusion",
+                                       help="student: the arm hides what is behind it from the cameras (the default, as a "
+                                            "real camera sees it), or not; a resumed run keeps its own."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Train on a build's graspable sets (its training split; the field is selected on its validation split)."""
@@ -80,7 +80,8 @@ def train(
                                                      "objective": objective, "references": references}
                        | {k: v for k, v in (("tau", tau), ("lam", lam)) if v is not None})
     elif task == "student":
-        _train_student(sets, out, teacher, envs, iterations, resume, seed, {"arm_occlusion": arm_occlusion})
+        _train_student(sets, out, teacher, envs, iterations, resume, seed,
+                       {} if arm_occlusion is None else {"arm_occlusion": arm_occlusion})
     else:
         _train_field(sets, out, epochs, states, seed)
 

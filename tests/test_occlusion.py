@@ -4,6 +4,10 @@ object."""
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import itertools
+
 import mujoco
 import numpy as np
 import pytest
@@ -13,7 +17,8 @@ from gomp.envs.gomp_env import GompEnv
 from gomp.envs.initial import InitialParams
 from gomp.envs.observations import CAMERAS
 from gomp.envs.observer import PartialClouds
-from gomp.envs.occlusion import hidden, ray_cast_hidden, through_boxes, through_capsules
+from gomp.envs import robot
+from gomp.envs.occlusion import ArmShapes, arm_geoms, hidden, ray_cast_hidden, through_boxes, through_capsules
 
 CONFIG = dict(episode_steps=60, initial=InitialParams(drops=32, grasps_tried=8), threads=2, partial_cloud=True)
 
@@ -32,6 +37,72 @@ def test_a_segment_is_hidden_by_a_capsule_or_box_it_passes_through_and_not_by_on
     assert through_capsules(start, ends, each(0.0), each(0.02)).tolist() == [True, False, True, False, True]
     assert through_boxes(start, ends, each(0.01, 0.01, 0.02)).tolist() == [True, False, False, False, True]
     assert through_boxes(start, ends, each(0.01, 0.02, 0.01)).tolist() == [True, False, True, False, False]
+
+
+def panda(mesh: bool = False) -> mujoco.MjModel:
+    """The project's arm alone; with `mesh`, a user's mesh on its last link as well: a wedge whose
+    bounding box's centre lies centimetres off the geom's origin, so that the box's offset counts."""
+    spec = mujoco.MjSpec()
+    robot.add_panda(spec)
+    if mesh:
+        corners = [[0, 0, 0], [0.25, 0, 0], [0, 0.12, 0], [0, 0, 0.12], [0.25, 0, 0.02], [0, 0.12, 0.02]]
+        spec.add_mesh(name="wedge", uservert=np.ravel(corners).tolist())
+        spec.body("panda_link7").add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wedge", pos=[0.05, 0.02, 0.1],
+                                          contype=0, conaffinity=0)
+    return spec.compile()
+
+
+def at_random_joints(model: mujoco.MjModel, rng: np.random.Generator) -> mujoco.MjData:
+    data = mujoco.MjData(model)
+    data.qpos[:7] = rng.uniform(model.jnt_range[:7, 0], model.jnt_range[:7, 1])
+    mujoco.mj_forward(model, data)
+    return data
+
+
+EYES = np.array([camera.position for camera in CAMERAS])
+AXES = torch.tensor(np.array([camera.axes() for camera in CAMERAS]), dtype=torch.float32)
+
+
+def ours(model: mujoco.MjModel, data: mujoco.MjData, points: np.ndarray, **shape) -> np.ndarray:
+    """`hidden` for one scene's points [M,3], their bounding box as the hull; `shape` replaces
+    fields of the arm's pose."""
+    geoms = arm_geoms(model, -1)
+    arm = dataclasses.replace(ArmShapes(model, geoms).pose([data], [geoms]), **shape)
+    corners = np.array(list(itertools.product(*zip(points.min(0), points.max(0)))))
+    as_tensor = functools.partial(torch.tensor, dtype=torch.float32)
+    return hidden(as_tensor(EYES), AXES, as_tensor(points[None]), as_tensor(corners[None]), arm)[0].numpy()
+
+
+def test_the_arm_at_random_joint_positions_hides_what_mujocos_ray_cast_finds():
+    """Every link's capsule and the hand's boxes, turned every way: the rotations, the capsules'
+    lengths and radii and the image test's culling all count."""
+    model, rng = panda(), np.random.default_rng(0)
+    differ = behind = by_capsules = 0
+    for _ in range(40):
+        data = at_random_joints(model, rng)
+        centre, half = rng.uniform([0.3, -0.2, 0.05], [0.7, 0.2, 0.3]), rng.uniform(0.03, 0.12, 3)
+        points = centre + rng.uniform(-1, 1, (400, 3)) * half
+        theirs = ray_cast_hidden(model, data, -1, EYES, points)
+        differ += (ours(model, data, points) != theirs).sum()
+        behind += theirs.sum()
+        by_capsules += ours(model, data, points, half_sizes=torch.zeros(3, 3)).sum()
+    assert behind > 500 and by_capsules > 300, (behind, by_capsules)  # both kinds of shape hide enough to tell
+    assert differ <= 10, differ  # of 48,000 pairs: none but a float32 graze
+
+
+def test_a_users_mesh_is_covered_by_its_bounding_box():
+    model, rng = panda(mesh=True), np.random.default_rng(1)
+    wedge = int(np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_MESH)[0])
+    assert wedge in arm_geoms(model, -1) and np.linalg.norm(model.geom_aabb[wedge, :3]) > 0.03
+    missed = behind = 0
+    for _ in range(30):
+        data = at_random_joints(model, rng)
+        beyond = data.geom_xpos[wedge] - EYES[rng.integers(len(CAMERAS), size=300)]  # past the wedge from a camera
+        points = data.geom_xpos[wedge] + rng.normal(size=(300, 3)) * 0.08 + 0.2 * beyond / np.linalg.norm(beyond, axis=1, keepdims=True)
+        theirs = ray_cast_hidden(model, data, -1, EYES, points)
+        missed += (theirs & ~ours(model, data, points)).sum()
+        behind += theirs.sum()
+    assert behind > 200 and missed == 0, (behind, missed)
 
 
 @pytest.fixture(scope="module")

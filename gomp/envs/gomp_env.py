@@ -148,8 +148,8 @@ class EnvConfig:
     """Add the student's observation group `partial`: the three cameras' fused partial cloud of
     the object, 512 points with depth noise (`observer.PartialClouds`)."""
     arm_occlusion: bool = True
-    """The arm hides what is behind it from the partial cloud's cameras (`occlusion`), as the
-    paper's cameras see the arm; False: the cameras see the object unobstructed."""
+    """With `partial_cloud`, the arm hides what is behind it from the cameras (`occlusion`), as
+    the paper's cameras see the arm; False: the cameras see the object unobstructed."""
     robot: str | None = None
     """A Panda MJCF file in place of the project's arm (MuJoCo Menagerie's, say): `robot.add_robot_file`."""
     robot_site: str = TCP_SITE
@@ -214,7 +214,7 @@ class GompEnv(VecEnv):
         """Each reference's grasp in the object frame, at the episode's scale [N, G, 4, 4]."""
         self.physics: list[Physics | None] = [None] * num_envs
         self.observer = PartialClouds(num_envs, seed=seed) if self.cfg.partial_cloud else None
-        self.arm = ArmShapes(self.models[0], self.slot[0].scene.arm_geoms) if self.cfg.arm_occlusion else None
+        self.arm = ArmShapes(self.models[0], self.slot[0].scene.arm_geoms) if self.cfg.partial_cloud and self.cfg.arm_occlusion else None
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         self.rest_speeds, self.action_scale = self.cfg.rest_speeds, self.cfg.action_scale
         """The curriculum's current stage (`set_stage`)."""

@@ -7,10 +7,11 @@ object's own occlusion once; the arm moves, so its occlusion is tested at every 
 hidden from a camera when the segment from the eye to it passes through an arm geom. Spheres,
 capsules and cylinders (a cylinder taken as the capsule about it) are tested as a segment within
 a radius; every other geom as its bounding box (MuJoCo's `geom_aabb`), which is the geom itself
-for the project's hand and a cover of a user's meshes (`--robot`). A geom is tested only for the
-cameras in whose image its bounding sphere meets the object's seen points, which leaves out
-most of the arm at most steps, and the tests run in each geom's own frame, so that a ray costs
-two gathers and a few products (BENCHMARKS.md, issue 19).
+for the project's hand and a cover of a user's meshes (`--robot`). The geoms are those a camera
+renders (`arm_geoms`). A geom is tested only for the cameras in whose image the rectangle about
+it meets the one about the object's bounding box, which leaves out most of the arm at most
+steps, and the tests run in each geom's own frame, so that a ray costs two gathers and a few
+products (BENCHMARKS.md, issue 19).
 """
 
 from __future__ import annotations
@@ -23,6 +24,16 @@ import numpy as np
 import torch
 
 ROUND = (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER)
+SEEN_GROUPS = 3
+"""Geom groups 0–2 are what MuJoCo's viewer shows by default (a Menagerie arm's meshes are group
+2, its collision shapes group 3): what a camera of the scene sees."""
+
+
+def arm_geoms(model: mujoco.MjModel, object_body: int) -> np.ndarray:
+    """The geoms a camera sees on every body but the world's and the object's: in the shown
+    groups and not transparent."""
+    body = model.geom_bodyid
+    return np.flatnonzero((body != 0) & (body != object_body) & (model.geom_group < SEEN_GROUPS) & (model.geom_rgba[:, 3] > 0))
 
 
 @dataclass(frozen=True)
@@ -58,15 +69,15 @@ class ArmShapes:
 
     def __init__(self, model: mujoco.MjModel, geoms: np.ndarray) -> None:
         types = model.geom_type[geoms]
-        round_ = np.isin(types, ROUND)
-        self.order = np.concatenate([np.flatnonzero(round_), np.flatnonzero(~round_)])
+        is_round = np.isin(types, ROUND)
+        self.order = np.concatenate([np.flatnonzero(is_round), np.flatnonzero(~is_round)])
         """The geoms, round ones first (positions in `geoms`)."""
-        capsules, boxes = geoms[round_], geoms[~round_]
-        sphere = types[round_] == mujoco.mjtGeom.mjGEOM_SPHERE
-        self.half_lengths = torch.tensor(np.where(sphere, 0.0, model.geom_size[capsules, 1]), dtype=torch.float32)
-        self.radii = torch.tensor(model.geom_size[capsules, 0], dtype=torch.float32)
+        rounds, boxes = geoms[is_round], geoms[~is_round]
+        sphere = types[is_round] == mujoco.mjtGeom.mjGEOM_SPHERE
+        self.half_lengths = torch.tensor(np.where(sphere, 0.0, model.geom_size[rounds, 1]), dtype=torch.float32)
+        self.radii = torch.tensor(model.geom_size[rounds, 0], dtype=torch.float32)
         aabb = model.geom_aabb[boxes].reshape(-1, 2, 3)  # centre and half extents, geom frame
-        self.offsets = torch.cat([torch.zeros(len(capsules), 3), torch.tensor(aabb[:, 0], dtype=torch.float32)])
+        self.offsets = torch.cat([torch.zeros(len(rounds), 3), torch.tensor(aabb[:, 0], dtype=torch.float32)])
         self.half_sizes = torch.tensor(aabb[:, 1], dtype=torch.float32)
 
     def pose(self, datas: list[mujoco.MjData], geoms: list[np.ndarray]) -> ArmPose:
@@ -164,13 +175,14 @@ def ray_cast_hidden(model: mujoco.MjModel, data: mujoco.MjData, object_body: int
                     margin: float = 0.0) -> np.ndarray:
     """The same question put to MuJoCo's ray cast, one ray at a time (too slow for a step; what
     `hidden` is checked against): which points [M,3] have an arm geom in front of them from each
-    eye [C,3] [M,C], `margin` (m) short of the point. The object's body and the static geoms
-    (the table) are left out."""
+    eye [C,3] [M,C], `margin` (m) short of the point. The object's body, the static geoms (the
+    table) and the groups a camera does not show are left out (`mj_ray` skips transparent ones)."""
     out = np.zeros((len(points), len(eyes)), dtype=bool)
     geom = np.zeros(1, dtype=np.int32)
+    groups = (np.arange(mujoco.mjNGROUP) < SEEN_GROUPS).astype(np.uint8)
     for c, eye in enumerate(np.asarray(eyes, dtype=float)):
         for m, point in enumerate(np.asarray(points, dtype=float)):
             ray = point - eye
-            x = mujoco.mj_ray(model, data, eye, ray, None, 0, object_body, geom)
+            x = mujoco.mj_ray(model, data, eye, ray, groups, 0, object_body, geom)
             out[m, c] = 0 <= x < 1 - margin / np.linalg.norm(ray)
     return out

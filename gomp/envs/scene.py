@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from gomp.envs import robot
+from gomp.envs import occlusion, robot
 from gomp_data.sim import TABLE, SimObject, add_table, object_spec
 
 
@@ -48,9 +48,8 @@ class ArmScene:
         self.arm_ctrl = np.array([model.actuator(name).id for name in robot.JOINTS])
         self.object_geoms = np.flatnonzero((model.geom_bodyid == self.body) & (model.geom_contype > 0))
         self.table_geom = model.geom(TABLE).id
-        self.arm_geoms = np.flatnonzero((model.geom_bodyid != 0) & (model.geom_bodyid != self.body))
-        """The arm's geoms (every body's but the world's and the object's): what hides the object
-        from the student's cameras (`occlusion`)."""
+        self.arm_geoms = occlusion.arm_geoms(model, self.body)
+        """The arm's geoms a camera sees: what hides the object from the student's cameras."""
 
     def _compile(self, scale: float, timestep: float) -> mujoco.MjModel:
         spec = object_spec(self.obj.xml, timestep)

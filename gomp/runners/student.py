@@ -28,6 +28,7 @@ from gomp.envs import GompEnv
 from gomp.field import EPSILON, WINDOW
 from gomp.modules.student import student_loss
 from gomp.runners.stopping_choice import ChoiceConfig, choose_stopping
+from gomp.runners.student_eval import cameras
 from gomp.runners.teacher import (REST_SPEEDS, TRAINING_STARTS, ended_episodes, read_policy, record, resumed, run_to,
                                   saved_config, training_starts)
 from gomp_data.errors import ConfigError
@@ -120,8 +121,7 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
     if resume and saved.exists():  # a continued run is the same run: its own settings, only the iterations new
         record = json.loads(saved.read_text())
         config, starts = saved_config(record, config), training_starts(record)  # a record without them: the defaults it ran
-        # and the cameras it trained with (a run from before the arm's occlusion saw past the arm)
-        env_config = env_config | {"arm_occlusion": record.get("env", {}).get("arm_occlusion", False)}
+        env_config = env_config | {"arm_occlusion": cameras(record)["arm_occlusion"]}  # and the cameras it trained with
     objects = [i for i in teacher["training_objects"] if i in sets.object_ids]
     if not objects:
         raise ConfigError(f"{sets.url}: none of the teacher's training objects ({', '.join(teacher['training_objects'])})")

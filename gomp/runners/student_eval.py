@@ -64,6 +64,12 @@ def read_student(path: Path) -> dict:
     return data
 
 
+def cameras(student: dict) -> dict:
+    """The partial clouds a student record's policy saw: with the arm in them or not (a student
+    from before the arm's occlusion saw past the arm)."""
+    return {"partial_cloud": True, "arm_occlusion": student.get("env", {}).get("arm_occlusion", False)}
+
+
 def build_student(student: dict, obs) -> torch.nn.Module:
     model_class, cfg = resolve_class(dict(student["student_cfg"]))
     model = model_class(obs, student["obs_groups"], "student", 6, **cfg)
@@ -75,8 +81,7 @@ def evaluate_manipulation(student: dict, sets: GraspSets, objects: list[str], co
                           progress=None, **env_config) -> tuple[dict, list[tuple]]:
     """The student evaluated as the teacher is (the paper's Table 1 student row): episodes end at
     a success, with no stopping rule and no grasp; `teacher_eval.evaluate`'s report and strip."""
-    return teacher_evaluate(student, sets, objects, config, progress, build_student,
-                            **({"partial_cloud": True} | env_config))
+    return teacher_evaluate(student, sets, objects, config, progress, build_student, **(cameras(student) | env_config))
 
 
 def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopConfig = LoopConfig(), progress=None,
@@ -94,7 +99,7 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
         trials = grasp_trials(env, sets)
         episodes = _run(env, build_student(student, env.get_observations()), trials, quotas(env, config.episodes), config,
                         progress, refiner)
-        left_out, settings = env.left_out, episode_settings(env) | {"arm_occlusion": env.cfg.arm_occlusion}
+        left_out, settings = env.left_out, episode_settings(env)
     finally:
         env.close()
     seen = set(student.get("training_objects", []))
@@ -112,11 +117,10 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
 
 def loop_env(student: dict, sets: GraspSets, objects: list[str], envs_per_object: int, seed: int, env_config: dict) -> GompEnv:
     """The closed loop's environments: the student's robot and settings (`env_config` overriding),
-    partial clouds (the arm in them as the student trained: a student from before the arm's
-    occlusion saw none), the objects at their own scale (the grasp trial's), no end at a success
-    (the stopping rule ends an episode), the last curriculum stage."""
-    env = GompEnv(sets, len(objects) * envs_per_object, objects=objects, seed=seed, partial_cloud=True,
-                  end_at_success=False, scales=(1.0,), **({"arm_occlusion": False} | student.get("env", {}) | env_config))
+    its partial clouds (`cameras`), the objects at their own scale (the grasp trial's), no end at a
+    success (the stopping rule ends an episode), the last curriculum stage."""
+    env = GompEnv(sets, len(objects) * envs_per_object, objects=objects, seed=seed, end_at_success=False, scales=(1.0,),
+                  **(student.get("env", {}) | cameras(student) | env_config))
     env.set_stage(REST_SPEEDS[1], tuple(student["action_scale"]))
     return env
 

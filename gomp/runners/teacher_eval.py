@@ -75,8 +75,10 @@ def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConf
 
 
 def episode_settings(env: GompEnv) -> dict:
-    """What an evaluation's episodes started from and were scored against, for its report."""
-    return {k: getattr(env.cfg, k) for k in ("starts", "perturbation", "max_rise", "drop_region", "symmetric")}
+    """What an evaluation's episodes started from and were scored against, for its report, and
+    with partial clouds whether the arm was in them."""
+    return ({k: getattr(env.cfg, k) for k in ("starts", "perturbation", "max_rise", "drop_region", "symmetric")}
+            | ({"arm_occlusion": env.cfg.arm_occlusion} if env.cfg.partial_cloud else {}))
 
 
 def quotas(env: GompEnv, episodes: int) -> np.ndarray:
