@@ -1,7 +1,7 @@
 """A student beside the teacher it was distilled from (issue 19): the paper's Tables 1 and 2 in one run.
 
     .venv/bin/python benchmarks/student_vs_teacher.py --student SDIR/student.pt [--teacher CKPT] [--graspsets OUT]
-        [--episodes 20] [--starts perturbed --perturbation 0.3] [--json FILE]
+        [--episodes 20] [--starts perturbed --perturbation 0.3] [--arm-occlusion on|off] [--json FILE]
 
 On every object of the build with references, from the same starts and seed: the teacher and the
 student evaluated as the teacher is (Table 1: episodes end at a success, success within 5 cm and
@@ -9,7 +9,8 @@ student evaluated as the teacher is (Table 1: episodes end at a success, success
 stopping rule (Table 2: manipulation success at the stop, the grasp tried there, total, and the
 direct grasp from the first view). Objects are grouped by what each part saw: the teacher's
 training objects (seen), the rest of the build's training split, the validation split (where the
-student's ε and K were chosen) and the test split (neither).
+student's ε and K were chosen) and the test split (neither). The student's cameras see the arm as
+they did in its training unless `--arm-occlusion` says otherwise.
 """
 
 from __future__ import annotations
@@ -50,12 +51,14 @@ def main() -> None:
     parser.add_argument("--starts", default="non-graspable")
     parser.add_argument("--perturbation", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--arm-occlusion", choices=("on", "off"), help="default: as the student trained")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     student = read_student(args.student)
     sets = open_sets(args.graspsets or student["graspsets"])
     objects = list(sets.object_ids)
-    env = {"starts": args.starts, "perturbation": args.perturbation}
+    env = {"starts": args.starts, "perturbation": args.perturbation} | (
+        {} if args.arm_occlusion is None else {"arm_occlusion": args.arm_occlusion == "on"})
     config = EvalConfig(episodes=args.episodes, seed=args.seed)
     runs = {"student, as the teacher": evaluate_manipulation(student, sets, objects, config, **env)[0],
             "student, closed loop": closed_loop(student, sets, objects, LoopConfig(episodes=args.episodes, seed=args.seed), **env)}
