@@ -9,9 +9,9 @@ The hand-coded pusher of `scripted_push.py` drives every environment's hand from
 object and pushes it (near-push starts), so the steps cover the approach, the contact and the
 lift. At each step: the partial clouds of all N environments with the arm's pose and without
 (median of 3 calls each, on the same candidates), the time to read the arm's pose from the
-MjData, and the share of the candidate points the cameras saw that the arm hid. Every tenth step, a few environments' whole
-surface samples are put to MuJoCo's ray cast (`ray_cast_hidden`) and to `hidden`: the share of
-(point, camera) pairs on which the two disagree.
+MjData, and the share of the candidate points the cameras saw that the arm hid. Every tenth
+step, a few environments' whole surface samples are put to MuJoCo's ray cast (`ray_cast_hidden`)
+and to `hidden`: the share of (point, camera) pairs on which the two disagree.
 """
 
 from __future__ import annotations
@@ -49,6 +49,13 @@ def median_ms(fn, repeats: int = 3):
     return 1000 * statistics.median(times), out
 
 
+def same_candidates(env: GompEnv, draw: torch.Tensor, T: np.ndarray, arm):
+    """The partial clouds from the observer's random state `draw`, so that calls with the arm and
+    without try the same candidates."""
+    env.observer.generator.set_state(draw)
+    return env.observer(T, arm)
+
+
 def disagreement(env: GompEnv, arm, ids) -> tuple[float, float]:
     """On environments `ids`' every surface sample: the share of (point, camera) pairs where
     `hidden` and MuJoCo's ray cast differ, and the share the ray cast finds hidden."""
@@ -81,20 +88,14 @@ def main() -> None:
     state, cloud = env.state(), env.get_observations()["cloud"].double().numpy()
     for i in range(env.num_envs):
         pusher.replan(i, state["T_obj"][i], cloud[i])
-    geoms = [o.scene.arm_geoms for o in env.slot]
     rows, checks = [], []
     for step in range(args.steps):
         state = env.state()
         T = state["T_obj"]
-        read_ms, arm = median_ms(lambda: env.arm.pose(env.data, geoms))
-        draw = env.observer.generator.get_state()  # both calls try the same candidates
-
-        def clouds(given):
-            env.observer.generator.set_state(draw)
-            return env.observer(T, given)
-
-        with_ms, (_, seen_with) = median_ms(lambda: clouds(arm))
-        without_ms, (_, seen_without) = median_ms(lambda: clouds(None))
+        read_ms, arm = median_ms(lambda: env.arm.pose(env.data))
+        draw = env.observer.generator.get_state()
+        with_ms, (_, seen_with) = median_ms(lambda: same_candidates(env, draw, T, arm))
+        without_ms, (_, seen_without) = median_ms(lambda: same_candidates(env, draw, T, None))
         near = np.linalg.norm(state["tcp"] - T[:, :3, 3], axis=1) < 0.15
         hid = 1 - seen_with.double() / seen_without.double().clamp_min(1)
         rows.append({"step": step, "ms_with_arm": round(with_ms, 2), "ms_without": round(without_ms, 2),

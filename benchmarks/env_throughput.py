@@ -75,12 +75,11 @@ def main() -> None:
     parts = {"ik_ms": 1000 * timed(ik), "physics_ms": 1000 * timed(physics),
              "observations_ms": 1000 * timed(env.get_observations), "field_ms": 1000 * timed(lambda: env.field.step(poses))}
     if env.observer is not None:
-        geoms = [o.scene.arm_geoms for o in env.slot]
-        arm = env.arm.pose(env.data, geoms) if env.arm is not None else None
+        arm = env.arm.pose(env.data) if env.arm is not None else None
         parts["partial_cloud_ms"] = 1000 * timed(lambda: env.observer(poses, arm))
         if arm is not None:
             parts["of_which_the_arm_ms"] = parts["partial_cloud_ms"] - 1000 * timed(lambda: env.observer(poses))
-            parts["arm_pose_ms"] = 1000 * timed(lambda: env.arm.pose(env.data, geoms))
+            parts["arm_pose_ms"] = 1000 * timed(lambda: env.arm.pose(env.data))
     results = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores", "envs": n, "threads": env.cfg.threads or os.cpu_count(),
         "timestep": env.cfg.timestep, "substeps": env.substeps, "objects": [o.object_id for o in env.objects],

@@ -67,7 +67,7 @@ def ours(model: mujoco.MjModel, data: mujoco.MjData, points: np.ndarray, **shape
     """`hidden` for one scene's points [M,3], their bounding box as the hull; `shape` replaces
     fields of the arm's pose."""
     geoms = arm_geoms(model, -1)
-    arm = dataclasses.replace(ArmShapes(model, geoms).pose([data], [geoms]), **shape)
+    arm = dataclasses.replace(ArmShapes(model, [geoms]).pose([data]), **shape)
     corners = np.array(list(itertools.product(*zip(points.min(0), points.max(0)))))
     as_tensor = functools.partial(torch.tensor, dtype=torch.float32)
     return hidden(as_tensor(EYES), AXES, as_tensor(points[None]), as_tensor(corners[None]), arm)[0].numpy()
@@ -141,7 +141,7 @@ def test_the_arm_hides_what_mujocos_ray_cast_finds_behind_it(arm, build, user_ro
     T = torch.as_tensor(state["T_obj"], dtype=torch.float32)
     local = env.observer.points[env.observer.object]  # every surface sample, object frame
     world = torch.baddbmm(T[:, None, :3, 3], local, T[:, :3, :3].transpose(1, 2))
-    arm = env.arm.pose(env.data, [o.scene.arm_geoms for o in env.slot])
+    arm = env.arm.pose(env.data)
     ours = hidden(env.observer.cameras.eyes, env.observer.cameras.axes, world, world, arm)
     for i in range(2):
         theirs = ray_hidden(env, i, world[i].double().numpy())
@@ -161,7 +161,7 @@ def test_a_partial_cloud_keeps_only_the_points_its_camera_sees_past_the_arm(buil
     one = PartialClouds(2, cameras=(CAMERAS[camera],), depth_noise=0.0)
     for i in range(2):
         one.set_objects(env.slot[i].surface[0] * env.physics[i].scale, env.slot[i].surface[1], [i])
-    arm = env.arm.pose(env.data, [o.scene.arm_geoms for o in env.slot])
+    arm = env.arm.pose(env.data)
     blocked = {}
     for name, given in (("arm", arm), ("none", None)):
         cloud = one(env.state()["T_obj"], given)[0].double().numpy()

@@ -214,7 +214,8 @@ class GompEnv(VecEnv):
         """Each reference's grasp in the object frame, at the episode's scale [N, G, 4, 4]."""
         self.physics: list[Physics | None] = [None] * num_envs
         self.observer = PartialClouds(num_envs, seed=seed) if self.cfg.partial_cloud else None
-        self.arm = ArmShapes(self.models[0], self.slot[0].scene.arm_geoms) if self.cfg.partial_cloud and self.cfg.arm_occlusion else None
+        self.arm = (ArmShapes(self.models[0], [o.scene.arm_geoms for o in self.slot])
+                    if self.cfg.partial_cloud and self.cfg.arm_occlusion else None)
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         self.rest_speeds, self.action_scale = self.cfg.rest_speeds, self.cfg.action_scale
         """The curriculum's current stage (`set_stage`)."""
@@ -260,8 +261,7 @@ class GompEnv(VecEnv):
                   "goal": np.concatenate([nearest[:, :3, 3], rotation_6d(nearest)], axis=1),
                   "graspability": np.concatenate([dbar, grasp[:, :3, 3], rotation_6d(grasp)], axis=1)}
         if self.observer is not None:
-            arm = None if self.arm is None else self.arm.pose(self.data, [o.scene.arm_geoms for o in self.slot])
-            groups["partial"] = self.observer(state["T_obj"], arm)[0]
+            groups["partial"] = self.observer(state["T_obj"], None if self.arm is None else self.arm.pose(self.data))[0]
         return TensorDict({k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in groups.items()},
                           batch_size=[self.num_envs], device=self.device)
 

@@ -89,8 +89,7 @@ class _Cameras:
             raise ValueError("the cameras must share one image size and field of view")
         self.eyes = torch.tensor(np.array([c.position for c in cameras]), dtype=torch.float32)  # [C,3]
         self.axes = torch.tensor(np.array([c.axes() for c in cameras]), dtype=torch.float32)  # [C,3,3]: forward, right, up
-        axes = np.concatenate([c.axes() for c in cameras])
-        self.matrix = torch.tensor(axes, dtype=torch.float32).T  # [3,3C]: world → each camera's axes
+        self.matrix = self.axes.reshape(-1, 3).T.contiguous()  # [3,3C]: world → each camera's axes
         self.shift = torch.einsum("ck,kca->ca", self.eyes, self.matrix.view(3, len(cameras), 3)).reshape(-1)
         self.half_w, self.half_h = first.half_extents()
 
@@ -165,11 +164,12 @@ class PartialClouds:
         z = torch.einsum("nmk,nk->nm", local, R[:, 2]) + t[:, 2:3]
         seen &= ((z >= self.low[2]) & (z <= self.high[2]))[..., None]  # the table's crop, on the height alone
         edge = torch.nonzero(~(whole.all(1) & boxed)).view(-1)
-        world = torch.baddbmm(t[:, None], local, R.transpose(1, 2)) if len(edge) or arm is not None else None
         if len(edge):  # objects near an image's edge or the workspace's: their points one by one
-            seen[edge] &= ((self.cameras.in_image(world[edge]) | whole[edge, None])
-                           & ((world[edge] >= self.low) & (world[edge] <= self.high)).all(-1, keepdim=True))
-        if arm is not None:
+            world = torch.baddbmm(t[edge, None], local[edge], R[edge].transpose(1, 2))
+            seen[edge] &= ((self.cameras.in_image(world) | whole[edge, None])
+                           & ((world >= self.low) & (world <= self.high)).all(-1, keepdim=True))
+        if arm is not None:  # every environment's points, against the geoms that can hide them
+            world = torch.baddbmm(t[:, None], local, R.transpose(1, 2))
             corners = torch.baddbmm(t[:, None], self.corners[self.object], R.transpose(1, 2))
             seen &= ~hidden(self.cameras.eyes, self.cameras.axes, world, corners, arm, seen)
         return self._draw(local, R, t, seen)

@@ -64,15 +64,19 @@ class ArmPose:
 
 
 class ArmShapes:
-    """What each of the arm's geoms is tested as, from one scene's model; `pose` reads them from
-    every environment's MjData."""
+    """What each of the arm's geoms is tested as, from one scene's model, and where each
+    environment's scene numbers them (a scene with more hulls numbers them later); `pose` reads
+    them from the environments' MjData."""
 
-    def __init__(self, model: mujoco.MjModel, geoms: np.ndarray) -> None:
-        types = model.geom_type[geoms]
+    def __init__(self, model: mujoco.MjModel, geoms: list[np.ndarray]) -> None:
+        """`geoms`: each environment's ids of the same geoms in the same order; the first are
+        `model`'s."""
+        types = model.geom_type[geoms[0]]
         is_round = np.isin(types, ROUND)
-        self.order = np.concatenate([np.flatnonzero(is_round), np.flatnonzero(~is_round)])
-        """The geoms, round ones first (positions in `geoms`)."""
-        rounds, boxes = geoms[is_round], geoms[~is_round]
+        order = np.concatenate([np.flatnonzero(is_round), np.flatnonzero(~is_round)])
+        self.ids = np.stack([g[order] for g in geoms])
+        """Each environment's geoms, round ones first [N,G]."""
+        rounds, boxes = geoms[0][is_round], geoms[0][~is_round]
         sphere = types[is_round] == mujoco.mjtGeom.mjGEOM_SPHERE
         self.half_lengths = torch.tensor(np.where(sphere, 0.0, model.geom_size[rounds, 1]), dtype=torch.float32)
         self.radii = torch.tensor(model.geom_size[rounds, 0], dtype=torch.float32)
@@ -80,12 +84,10 @@ class ArmShapes:
         self.offsets = torch.cat([torch.zeros(len(rounds), 3), torch.tensor(aabb[:, 0], dtype=torch.float32)])
         self.half_sizes = torch.tensor(aabb[:, 1], dtype=torch.float32)
 
-    def pose(self, datas: list[mujoco.MjData], geoms: list[np.ndarray]) -> ArmPose:
-        """The geoms in each environment, from its MjData and its scene's ids of the same geoms in
-        the same order (a scene with more hulls numbers them later)."""
-        ids = [g[self.order] for g in geoms]
-        position = torch.tensor(np.stack([d.geom_xpos[i] for d, i in zip(datas, ids)]), dtype=torch.float32)
-        rotation = torch.tensor(np.stack([d.geom_xmat[i] for d, i in zip(datas, ids)]), dtype=torch.float32)
+    def pose(self, datas: list[mujoco.MjData]) -> ArmPose:
+        """The geoms in each environment, from its MjData."""
+        position = torch.tensor(np.stack([d.geom_xpos[i] for d, i in zip(datas, self.ids)]), dtype=torch.float32)
+        rotation = torch.tensor(np.stack([d.geom_xmat[i] for d, i in zip(datas, self.ids)]), dtype=torch.float32)
         rotation = rotation.view(len(datas), -1, 3, 3)
         centres = position + torch.einsum("ngij,gj->ngi", rotation, self.offsets)
         return ArmPose(rotation, centres, self.half_lengths, self.radii, self.half_sizes)
