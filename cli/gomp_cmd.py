@@ -46,6 +46,10 @@ def train(
                                        help="teacher: how far perturbed starts go, a share of 8 cm and 90° (above 1/6)."),
     episode_steps: int = typer.Option(300, "--episode-steps", min=1,
                                       help="teacher: control steps an episode (the paper's 300, 30 s); evaluation keeps 300."),
+    approach: str = typer.Option("any", "--approach",
+                                 help="teacher: which top-down grasp a non-graspable start defeats: any (a gripper free "
+                                      "to move: every start on a face no grasp works from) or fixed (the gripper at its "
+                                      "fixed approach pose, the paper's: pushes and turns on a graspable face count too)."),
     max_rise: float = typer.Option(None, "--max-rise", min=0.0,
                                    help="teacher: keep only starts with a reference whose centre of mass is at most this "
                                         "much higher (m): reachable by pushing and toppling; default every start."),
@@ -77,7 +81,7 @@ def train(
         _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
                                                      "drop_region": drop_region, "episode_steps": episode_steps, "symmetric": symmetric,
-                                                     "objective": objective, "references": references}
+                                                     "approach": approach, "objective": objective, "references": references}
                        | {k: v for k, v in (("tau", tau), ("lam", lam)) if v is not None})
     elif task == "student":
         _train_student(sets, out, teacher, envs, iterations, resume, seed,
@@ -198,6 +202,9 @@ def eval_(
     drop_region: float = typer.Option(None, "--drop-region", min=0.01,
                                       help="teacher, student: non-graspable starts dropped within this half-width (m) of the "
                                            "point under the gripper home; default the whole workspace (0.15)."),
+    approach: str = typer.Option(None, "--approach",
+                                 help="teacher, student: which top-down grasp a non-graspable start defeats: any or "
+                                      "fixed (see gomp train --help); default as the policy trained."),
     symmetric: bool = typer.Option(None, "--symmetric/--strict",
                                    help="teacher, student: success up to each object's rotational symmetries, or against "
                                         "the references as built; default as the policy trained."),
@@ -219,7 +226,7 @@ def eval_(
     _check_task(task)
     out = out or checkpoint.with_name(checkpoint.stem + "-eval")
     env_config = ({"max_rise": max_rise, "drop_region": drop_region, "starts": starts, "perturbation": perturbation}
-                  | ({} if symmetric is None else {"symmetric": symmetric}))
+                  | {k: v for k, v in (("symmetric", symmetric), ("approach", approach)) if v is not None})
     if task == "student" and no_stop:
         from gomp.runners.student_eval import evaluate_manipulation, read_student
 

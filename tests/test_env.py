@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from gomp.envs.gomp_env import EnvConfig, GompEnv
-from gomp.envs.initial import InitialParams, InitialStates, least_rise, outside
+from gomp.envs.initial import InitialParams, InitialStates, least_rise, near_a_reference, outside
 from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, pose_distance, reaching_reward, shaped_reward, total_reward
 from gomp.field.symmetry import symmetries
 from gomp_data import shards
@@ -293,6 +293,34 @@ def test_a_largest_rise_keeps_the_starts_a_topple_can_reach(env, build, monkeypa
         kept.close()
     with pytest.raises(ValueError, match="at most 0.01 m higher"):
         GompEnv(build, 2, seed=3, max_rise=0.01, **CONFIG)
+
+
+def test_a_fixed_approach_also_starts_on_the_faces_a_grasp_works_from(env, build, monkeypatch, tmp_path):
+    """With `approach="fixed"` a start is any resting drop the gripper at its fixed approach
+    pose cannot grasp, that is, outside the tolerances of every reference: the same drops as the
+    free gripper's starts ("any"), all of those and more, the more being poses where a top-down
+    grasp works once the gripper moves to the object (a box on its side, pushed away)."""
+    monkeypatch.setenv("GOMP_DATA_CACHE", str(tmp_path.parent / "initial-cache"))
+    with pytest.raises(ValueError, match="approach='free'"):
+        GompEnv(build, 2, seed=3, approach="free", **CONFIG)
+    fixed = GompEnv(build, 2, seed=3, approach="fixed", **CONFIG)
+    try:
+        obj = fixed.objects[0]
+        starts, free = obj.initial.T_world_obj, env.objects[0].initial.T_world_obj
+        assert obj.initial.resting == env.objects[0].initial.resting
+        assert not near_a_reference(starts, obj.start_refs).any()
+        gap = np.abs(free[:, None] - starts[None]).max((2, 3))  # each free start's distance to the fixed starts
+        assert (gap.min(1) < 1e-12).all() and len(starts) > len(free), (len(starts), len(free))
+        extra = starts[np.abs(starts[:, None] - free[None]).max((2, 3)).min(1) > 1e-12]
+        sets = shards.open(str(build))
+        grasps = np.asarray(sets.record("cracker_box")["grasp_T_obj_grasp"])[np.asarray(sets.record("cracker_box")["grasp_success"])]
+        trial = TopDownRegrasp(SimObject(sets.local_assets("cracker_box")), RegraspParams.from_build(sets.manifest["build"]))
+        pose = extra[0]
+        upright = np.argsort((pose @ grasps)[:, 2, 2])[:8]  # the grasps approaching most nearly from above, as the drawing tries
+        _, held = trial.run(np.repeat(pose[None], len(upright), 0), pose @ grasps[upright])
+        assert held.any(), "a fixed-approach start the free gripper also fails on belongs to both sets"
+    finally:
+        fixed.close()
 
 
 def test_a_drop_region_starts_the_object_nearer_the_gripper_home(env, build, monkeypatch, tmp_path):

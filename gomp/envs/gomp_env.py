@@ -60,6 +60,8 @@ PERTURBED_DRAWS = 64
 STARTS = ("non-graspable", "perturbed", "mixed")
 """`EnvConfig.starts`'s choices."""
 OBJECTIVES = ("graspability", "goal", "nearest")
+APPROACHES = ("any", "fixed")
+"""`EnvConfig.approach`'s choices."""
 """`EnvConfig.objective`'s choices."""
 HOME = np.array([0.5, 0.0, 0.4])
 """The gripper home (DESIGN.md): the hand's base frame there, approaching straight down."""
@@ -96,6 +98,11 @@ class EnvConfig:
     this much higher (m; `initial.least_rise`): pushes and topples can reach those, while lifting
     a flat object onto a higher face needs more friction than the contacts have (a book lying
     flat). None keeps every non-graspable start, the task as drawn."""
+    approach: str = "any"
+    """Which top-down grasp a non-graspable start defeats (`initial`): "any", a gripper free to
+    move to the object (every start must be turned onto another face), or "fixed", the gripper
+    at its fixed approach pose, the paper's (a start may lie on a graspable face, pushed or
+    turned away from where that gripper grasps)."""
     drop_region: float | None = None
     """Half-width (m) of the square about the point under the gripper home where the non-graspable
     starts are dropped (`InitialParams.region`); None: the field's whole workspace, ±15 cm."""
@@ -168,6 +175,8 @@ class GompEnv(VecEnv):
             raise ValueError(f"reach_to={self.cfg.reach_to!r}: choose centre or surface")
         if self.cfg.starts not in STARTS:
             raise ValueError(f"starts={self.cfg.starts!r}: choose one of {', '.join(STARTS)}")
+        if self.cfg.approach not in APPROACHES:
+            raise ValueError(f"approach={self.cfg.approach!r}: choose one of {', '.join(APPROACHES)}")
         if self.cfg.objective not in OBJECTIVES:
             raise ValueError(f"objective={self.cfg.objective!r}: choose one of {', '.join(OBJECTIVES)}")
         if self.cfg.references is not None and self.cfg.references < 1:
@@ -436,7 +445,7 @@ class _Object:
         self.symmetries = (cached_symmetries(obj.mesh, obj.assets / "mesh.obj", default_cache_dir() / "symmetries")
                            if cfg.symmetric else np.eye(4)[None])
         """The object's rotational symmetries (`EnvConfig.symmetric`), or the identity alone."""
-        params = replace(cfg.initial, region=cfg.drop_region)
+        params = replace(cfg.initial, region=cfg.drop_region, approach=cfg.approach)
         self.initial = cached(record, obj, params, regrasp, default_cache_dir() / "initial-states")
         if cfg.max_rise is not None:
             self.initial = within_rise(self.initial, self.built[0], obj.mesh.center_mass, cfg.max_rise)

@@ -1,10 +1,15 @@
-"""Initial states of the teacher's episodes: resting poses where no top-down grasp works.
+"""Initial states of the teacher's episodes: resting poses where a top-down grasp fails.
 
 The task starts where the robot must first push or tip the object (paper §4.4): random drops
-onto the table that came to rest (the library's settling), kept only where the fixed top-down
-gripper fails with every grasp tried — the object's successful grasps whose approach, at that
-pose, points most nearly straight down, each turned to vertical and tried in the MuJoCo trial.
-d̄ is recorded beside each pose. Drawing them costs seconds per object, so they are cached in a
+onto the table that came to rest (the library's settling), kept only where the grasp fails.
+Which grasp is `InitialParams.approach`: "any", a top-down gripper free to move to the object
+fails with every grasp tried (the object's successful grasps whose approach, at that pose,
+points most nearly straight down, each turned to vertical and tried in the MuJoCo trial), so
+every start lies on a face no grasp works from; or "fixed", the gripper at its fixed approach
+pose fails (the paper's real-robot starts, §5.3: "a direct grasp from a fixed approach pose
+... fails"), which is the success test's complement: the pose is outside the tolerances of
+every reference (`outside`), so a start may also lie on a graspable face, away from where the
+fixed gripper reaches it. d̄ is recorded beside each pose. Drawing them costs seconds per object, so they are cached in a
 file keyed by the object's assets and the drawing parameters; an episode reset only indexes.
 Graspability is decided at the object's own scale; a scaled episode scales the pose's height.
 """
@@ -31,6 +36,8 @@ class InitialParams:
     grasps_tried: int = 16
     """Grasps tried per pose, those approaching most nearly from above."""
     seed: int = 0
+    approach: str = "any"
+    """Which grasp a start must defeat (module docstring): "any" or "fixed"."""
     region: float | None = None
     """Half-width (m) of the square around the point under the gripper home where the drops fall;
     None: the field's whole workspace (`WORKSPACE_XY`, ±15 cm), where a start lies a median
@@ -53,7 +60,7 @@ def draw(record: dict, obj: SimObject, params: InitialParams, regrasp: RegraspPa
     poses = Settler(obj.xml).random_drops(obj.mesh.vertices, params.drops, rng, drop_square(params.region))
     grasps = np.asarray(record["grasp_T_obj_grasp"], dtype=np.float64)[np.asarray(record["grasp_success"], dtype=bool)]
     graspable = np.zeros(len(poses), dtype=bool)
-    if len(poses) and len(grasps):
+    if params.approach == "any" and len(poses) and len(grasps):
         tried = np.argsort((poses[:, None] @ grasps[None])[:, :, 2, 2], axis=1)[:, :params.grasps_tried]  # approach nearest −z
         pairs = np.repeat(poses, tried.shape[1], axis=0)
         _, held = TopDownRegrasp(obj, regrasp).run(pairs, pairs @ grasps[tried.ravel()])  # one batch for the trial's threads

@@ -121,7 +121,7 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     return saved_config(meta, config), meta["training_objects"], env_config | own | training_starts(meta)
 
 
-ENV_RECORDED = ("robot", "robot_site", "symmetric", "objective", "references", "tau", "lam", "hand_box")
+ENV_RECORDED = ("robot", "robot_site", "symmetric", "approach", "objective", "references", "tau", "lam", "hand_box")
 """The environment settings a policy is evaluated and distilled with as it trained (`teacher.json`'s `env`)."""
 TRAINING_STARTS = ("starts", "perturbation", "max_rise", "drop_region", "episode_steps")
 """The environment settings that shape a training run's episodes, recorded in `teacher.json`

@@ -77,7 +77,7 @@ def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConf
 def episode_settings(env: GompEnv) -> dict:
     """What an evaluation's episodes started from and were scored against, for its report, and
     with partial clouds whether the arm was in them."""
-    return ({k: getattr(env.cfg, k) for k in ("starts", "perturbation", "max_rise", "drop_region", "symmetric")}
+    return ({k: getattr(env.cfg, k) for k in ("starts", "approach", "perturbation", "max_rise", "drop_region", "symmetric")}
             | ({"arm_occlusion": env.cfg.arm_occlusion} if env.cfg.partial_cloud else {}))
 
 
