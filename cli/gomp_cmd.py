@@ -34,6 +34,9 @@ def train(
     epochs: int = typer.Option(30, "--epochs", min=1, help="field: epochs."),
     states: int = typer.Option(200, "--states", min=2, help="field: states per object."),
     envs: int = typer.Option(64, "--envs", min=1, help="teacher: parallel environments."),
+    ppo_epochs: int = typer.Option(8, "--ppo-epochs", min=1,
+                                   help="teacher: PPO's passes over each rollout (the paper's 8; 2 runs three times the "
+                                        "samples a second here, BENCHMARKS.md issue 18 check Y)."),
     iterations: int = typer.Option(5500, "--iterations", min=1, help="teacher: PPO iterations in all (with --resume too)."),
     objects: str = typer.Option(None, "--objects", help="teacher: comma-separated object ids; default the training split."),
     resume: bool = typer.Option(False, "--resume", help="teacher: continue from the newest checkpoint in --out, with the run's own settings (only --iterations changes)."),
@@ -78,7 +81,7 @@ def train(
     _check_task(task)
     sets = open_sets(graspsets)
     if task == "teacher":
-        _train_teacher(sets, out, envs, iterations, objects.split(",") if objects else None, resume, seed,
+        _train_teacher(sets, out, envs, ppo_epochs, iterations, objects.split(",") if objects else None, resume, seed,
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
                                                      "drop_region": drop_region, "episode_steps": episode_steps, "symmetric": symmetric,
                                                      "approach": approach, "objective": objective, "references": references}
@@ -149,7 +152,7 @@ def _robot(robot: Path | None, site: str) -> dict:
     return {"robot": str(robot.resolve()), "robot_site": site} if robot else {}
 
 
-def _train_teacher(sets, out: Path, envs: int, iterations: int, objects: list[str] | None, resume: bool, seed: int,
+def _train_teacher(sets, out: Path, envs: int, epochs: int, iterations: int, objects: list[str] | None, resume: bool, seed: int,
                    env_config: dict) -> None:
     from gomp.runners.teacher import TeacherConfig, train as train_teacher
     from gomp_data.errors import GompDataError
@@ -166,7 +169,8 @@ def _train_teacher(sets, out: Path, envs: int, iterations: int, objects: list[st
             bar.update(task_id, completed=it + 1, description=f"iteration {it}{rate}")
 
         try:
-            curve = train_teacher(sets, out, TeacherConfig(envs=envs, iterations=iterations, seed=seed), resume=resume,
+            curve = train_teacher(sets, out, TeacherConfig(envs=envs, iterations=iterations, learning_epochs=epochs, seed=seed),
+                                  resume=resume,
                                   objects=objects, progress=report, **env_config)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))

@@ -63,6 +63,13 @@ class TeacherConfig:
     starting from the paper's 3e-4; "fixed" is the paper's."""
     save_interval: int = 50
     mini_batches: int = 4
+    learning_epochs: int = 8
+    """PPO's passes over each rollout (the paper's 8). The paper's rollouts hold tens of thousands
+    of samples; at 64 environments here one holds 640, and eight passes over them (32 Adam steps)
+    move the policy's KL past rsl_rl's adaptive bound however small the rate, which holds the
+    rate at its floor, 1e-5, and the update takes two thirds of an iteration. Two passes at 128
+    environments kept the rate at 1e-4 to 3e-4 and ran 3 times the samples a second, learning the
+    near pushes as fast per sample (BENCHMARKS.md, issue 18, check Y)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -87,7 +94,7 @@ def goal_conditioned(env: dict) -> bool:
 
 def runner_config(config: TeacherConfig, goal: bool = False) -> dict:
     """rsl_rl's runner configuration: the paper's PPO (lr 3e-4, γ 0.99, λ 0.95, clip 0.3, value
-    coefficient 4, 8 epochs, 10-step rollouts), with an entropy bonus (`entropy_coef`), an
+    coefficient 4, 8 epochs unless `learning_epochs` says, 10-step rollouts), with an entropy bonus (`entropy_coef`), an
     adaptive learning rate (`schedule`) and a smaller initial std (`init_std`). The actor reads the point
     cloud; the critic reads the state and the privileged field (d̃, the nearest reference), which
     hold what the value needs, so it skips the cloud: half the update's cost on 2 cores. With
@@ -97,7 +104,7 @@ def runner_config(config: TeacherConfig, goal: bool = False) -> dict:
         "num_steps_per_env": 10, "save_interval": config.save_interval, "logger": "tensorboard",
         "obs_groups": {"actor": ["policy", "cloud"] + (["goal"] if goal else []), "critic": ["policy", "privileged"]},
         "algorithm": {"class_name": "PPO", "learning_rate": 3e-4, "gamma": 0.99, "lam": 0.95, "clip_param": 0.3,
-                      "value_loss_coef": 4.0, "entropy_coef": config.entropy_coef, "num_learning_epochs": 8,
+                      "value_loss_coef": 4.0, "entropy_coef": config.entropy_coef, "num_learning_epochs": config.learning_epochs,
                       "num_mini_batches": config.mini_batches, "schedule": config.schedule, "desired_kl": 0.01,
                       "max_grad_norm": 1.0},
         "actor": mlp | {"class_name": "gomp.modules.point_model:PointCloudModel", "points": POINTS,
