@@ -1,18 +1,20 @@
 """How far the teacher's task must lift each object: from its non-graspable starts to its references.
 
     .venv/bin/python benchmarks/start_lift.py --graspsets OUT [--objects a,b] [--json FILE]
-        [--symmetric] [--max-rise M] [--drop-region R]
+        [--symmetric] [--max-rise M] [--drop-region R] [--approach any|fixed]
 
-Every start the environment draws is a resting pose where no top-down grasp works, and every
-reference is a resting pose where one does, on another face (a turn of ~90°). Whether a push
+Every start the environment draws by default is a resting pose where no top-down grasp works,
+and every reference is a resting pose where one does, on another face (a turn of ~90°); with
+`--approach fixed` a start is any drop outside the references' tolerances, often on their face. Whether a push
 and a topple can get there, or the object must be stood up onto a higher face, shows in the
 height of its centre of mass: a reference lower than the start is reachable by toppling, one
 only higher needs the object lifted against gravity by a closed gripper on an open table. For
-each object: drops that came to rest, the non-graspable share, the least rise of the centre of
+each object: drops that came to rest, the share kept as starts, the least rise of the centre of
 mass to any reference (median over the starts, cm), and the share of starts with a reference no
 higher than themselves (within 5 mm); and the turn and the shift from each start to its
 nearest reference by angle (medians; the references closed under the object's symmetries with
-`--symmetric`), over the starts the environment keeps with `--max-rise` and `--drop-region`.
+`--symmetric`), over the starts the environment keeps with `--max-rise`, `--drop-region` and `--approach`
+(`EnvConfig.approach`: "fixed" keeps every drop outside the references' tolerances).
 """
 
 from __future__ import annotations
@@ -42,9 +44,10 @@ def main() -> None:
     parser.add_argument("--symmetric", action="store_true")
     parser.add_argument("--max-rise", type=float)
     parser.add_argument("--drop-region", type=float)
+    parser.add_argument("--approach", default="any", choices=["any", "fixed"])
     args = parser.parse_args()
     sets = shards.open(args.graspsets)
-    config = EnvConfig(symmetric=args.symmetric, max_rise=args.max_rise, drop_region=args.drop_region)
+    config = EnvConfig(symmetric=args.symmetric, max_rise=args.max_rise, drop_region=args.drop_region, approach=args.approach)
     regrasp = RegraspParams.from_build(sets.manifest["build"])
     split = sets.split()
     side = {i: name for name in ("training", "validation", "test") for i in split.side(name)}
@@ -64,7 +67,8 @@ def main() -> None:
                  + f"  turn {row['median_turn_deg']:5.1f}°  shift {row['median_shift_cm']:5.1f} cm"
                  if "median_rise_cm" in row else ""))
     if args.json:
-        settings = {"symmetric": args.symmetric, "max_rise": args.max_rise, "drop_region": args.drop_region}
+        settings = {"symmetric": args.symmetric, "max_rise": args.max_rise, "drop_region": args.drop_region,
+                    "approach": args.approach}
         args.json.write_text(json.dumps({"graspsets": args.graspsets, **settings, "objects": rows}, indent=1) + "\n")
 
 

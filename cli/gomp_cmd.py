@@ -35,8 +35,8 @@ def train(
     states: int = typer.Option(200, "--states", min=2, help="field: states per object."),
     envs: int = typer.Option(64, "--envs", min=1, help="teacher: parallel environments."),
     ppo_epochs: int = typer.Option(8, "--ppo-epochs", min=1,
-                                   help="teacher: PPO's passes over each rollout (the paper's 8; 2 runs three times the "
-                                        "samples a second here, BENCHMARKS.md issue 18 check Y)."),
+                                   help="teacher: PPO's passes over each rollout (the paper's 8; 2 at --envs 128 ran 2.6 "
+                                        "times the samples a second here, BENCHMARKS.md issue 18 check Y)."),
     iterations: int = typer.Option(5500, "--iterations", min=1, help="teacher: PPO iterations in all (with --resume too)."),
     objects: str = typer.Option(None, "--objects", help="teacher: comma-separated object ids; default the training split."),
     resume: bool = typer.Option(False, "--resume", help="teacher: continue from the newest checkpoint in --out, with the run's own settings (only --iterations changes)."),

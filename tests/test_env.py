@@ -17,6 +17,7 @@ from gomp.field import SUCCESS_BONUS, GraspabilityField, is_success, pose_distan
 from gomp.field.symmetry import symmetries
 from gomp_data import shards
 from gomp_data.poses import from_rotation_6d, rotation_angle, to_qpos
+from gomp_data.grasps.compare import successful
 from gomp_data.sim import RegraspParams, SimObject, TopDownRegrasp
 
 CONFIG = dict(episode_steps=6, initial=InitialParams(drops=32, grasps_tried=8), threads=2)
@@ -313,12 +314,13 @@ def test_a_fixed_approach_also_starts_on_the_faces_a_grasp_works_from(env, build
         assert (gap.min(1) < 1e-12).all() and len(starts) > len(free), (len(starts), len(free))
         extra = starts[np.abs(starts[:, None] - free[None]).max((2, 3)).min(1) > 1e-12]
         sets = shards.open(str(build))
-        grasps = np.asarray(sets.record("cracker_box")["grasp_T_obj_grasp"])[np.asarray(sets.record("cracker_box")["grasp_success"])]
+        grasps = successful(sets.record("cracker_box"))
         trial = TopDownRegrasp(SimObject(sets.local_assets("cracker_box")), RegraspParams.from_build(sets.manifest["build"]))
-        pose = extra[0]
-        upright = np.argsort((pose @ grasps)[:, 2, 2])[:8]  # the grasps approaching most nearly from above, as the drawing tries
-        _, held = trial.run(np.repeat(pose[None], len(upright), 0), pose @ grasps[upright])
-        assert held.any(), "a fixed-approach start the free gripper also fails on belongs to both sets"
+        tried = CONFIG["initial"].grasps_tried
+        for pose in extra:
+            upright = np.argsort((pose @ grasps)[:, 2, 2])[:tried]  # those approaching most nearly from above, as the drawing tries
+            _, held = trial.run(np.repeat(pose[None], tried, 0), pose @ grasps[upright])
+            assert held.any(), "a start the free gripper fails on too belongs to both sets"
     finally:
         fixed.close()
 

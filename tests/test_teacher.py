@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from gomp.runners.teacher import (ACTION_SCALES, REST_SPEEDS, TeacherConfig, episode_statistics, latest_checkpoint, stage,
-                                  train)
+from gomp.runners.teacher import (ACTION_SCALES, REST_SPEEDS, TeacherConfig, episode_statistics, latest_checkpoint,
+                                  runner_config, stage, train)
 from gomp.envs.initial import InitialParams
 from gomp_data import shards
 from gomp_data.errors import ConfigError
@@ -40,6 +40,13 @@ def test_the_curricula_ramp_from_the_papers_start_to_its_end():
     assert speeds == pytest.approx(REST_SPEEDS[1]) and scale == pytest.approx(ACTION_SCALES[1])
     with pytest.raises(ConfigError, match="schedule"):
         TeacherConfig(schedule="cosine")
+
+
+def test_ppos_epochs_reach_rsl_rls_algorithm():
+    assert runner_config(TeacherConfig())["algorithm"]["num_learning_epochs"] == 8  # the paper's
+    assert runner_config(TeacherConfig(learning_epochs=2))["algorithm"]["num_learning_epochs"] == 2
+    with pytest.raises(ConfigError, match="learning_epochs"):
+        TeacherConfig(learning_epochs=0)
 
 
 @pytest.fixture(scope="module")
@@ -69,12 +76,15 @@ def test_a_short_run_checkpoints_and_resumes(sets, trained):
     assert json.loads((out / "teacher.json").read_text())["training_objects"] == ["cracker_box"]
     assert (out / "curve.png").stat().st_size > 0 and list(out.glob("events.out.tfevents.*"))
     saved = torch.load(out / "model_1.pt", weights_only=False)
-    resumed = train(sets, out, TeacherConfig(envs=2, iterations=3, save_interval=1, mini_batches=1, schedule="fixed"),
-                    resume=True, starts="perturbed", **(ENV | {"episode_steps": 30}))  # a resume continues the run's own settings
+    resumed = train(sets, out, TeacherConfig(envs=2, iterations=3, save_interval=1, mini_batches=1, schedule="fixed",
+                                             learning_epochs=1),
+                    resume=True, starts="perturbed", approach="fixed",
+                    **(ENV | {"episode_steps": 30}))  # a resume continues the run's own settings
     assert [c["iteration"] for c in resumed] == [0, 1, 2] and latest_checkpoint(out).name == "model_2.pt"
     meta = json.loads((out / "teacher.json").read_text())
     assert meta["config"] | {"iterations": 2} == asdict(TeacherConfig(envs=4, iterations=2, save_interval=1, mini_batches=2))
     assert meta["starts"] == "non-graspable" and meta["episode_steps"] == 12 and meta["config"]["iterations"] == 3
+    assert meta["env"]["approach"] == "any"  # the run's own, though its record (from before the setting) lacked it
     after = torch.load(out / "model_2.pt", weights_only=False)
     assert saved["iter"] == 1 and after["iter"] == 2
     moved = [not torch.equal(saved["actor_state_dict"][k], after["actor_state_dict"][k]) for k in saved["actor_state_dict"]]

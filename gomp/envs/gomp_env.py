@@ -60,8 +60,6 @@ PERTURBED_DRAWS = 64
 STARTS = ("non-graspable", "perturbed", "mixed")
 """`EnvConfig.starts`'s choices."""
 OBJECTIVES = ("graspability", "goal", "nearest")
-APPROACHES = ("any", "fixed")
-"""`EnvConfig.approach`'s choices."""
 """`EnvConfig.objective`'s choices."""
 HOME = np.array([0.5, 0.0, 0.4])
 """The gripper home (DESIGN.md): the hand's base frame there, approaching straight down."""
@@ -175,8 +173,6 @@ class GompEnv(VecEnv):
             raise ValueError(f"reach_to={self.cfg.reach_to!r}: choose centre or surface")
         if self.cfg.starts not in STARTS:
             raise ValueError(f"starts={self.cfg.starts!r}: choose one of {', '.join(STARTS)}")
-        if self.cfg.approach not in APPROACHES:
-            raise ValueError(f"approach={self.cfg.approach!r}: choose one of {', '.join(APPROACHES)}")
         if self.cfg.objective not in OBJECTIVES:
             raise ValueError(f"objective={self.cfg.objective!r}: choose one of {', '.join(OBJECTIVES)}")
         if self.cfg.references is not None and self.cfg.references < 1:
@@ -189,10 +185,7 @@ class GompEnv(VecEnv):
         regrasp = RegraspParams.from_build(sets.manifest["build"])
         candidates = [_Object(sets, object_id, self.cfg, regrasp) for object_id in (objects or sets.object_ids)]
         self.objects = [o for o in candidates if len(o.initial.T_world_obj) or self.cfg.starts == "perturbed"]
-        self.left_out = {o.object_id: f"none of its {o.initial.resting} resting poses is non-graspable"
-                         + ("" if self.cfg.max_rise is None else f" with a reference at most {self.cfg.max_rise} m higher")
-                         + " and outside the success tolerances of every reference"
-                         for o in candidates if o not in self.objects}
+        self.left_out = {o.object_id: self._why_left_out(o.initial.resting) for o in candidates if o not in self.objects}
         """Objects with nothing to start from (graspable however they land), with the reason; pushes
         of the references (`starts` "perturbed") start from every object."""
         if not self.objects:
@@ -241,6 +234,14 @@ class GompEnv(VecEnv):
         self.previous_action = np.zeros((num_envs, 6))
         self.reach = torch.zeros(num_envs, dtype=torch.float64)
         self._reset(np.arange(num_envs))
+
+    def _why_left_out(self, resting: int) -> str:
+        """Why an object has no start: what none of its resting poses is."""
+        rise = "" if self.cfg.max_rise is None else f" with a reference at most {self.cfg.max_rise} m higher"
+        outside = "outside the success tolerances of every reference"
+        if self.cfg.approach == "fixed":
+            return f"none of its {resting} resting poses is {outside}{rise}"
+        return f"none of its {resting} resting poses is non-graspable{rise} and {outside}"
 
     # -- the VecEnv contract -------------------------------------------------------------------
 
@@ -445,7 +446,7 @@ class _Object:
         self.symmetries = (cached_symmetries(obj.mesh, obj.assets / "mesh.obj", default_cache_dir() / "symmetries")
                            if cfg.symmetric else np.eye(4)[None])
         """The object's rotational symmetries (`EnvConfig.symmetric`), or the identity alone."""
-        params = replace(cfg.initial, region=cfg.drop_region, approach=cfg.approach)
+        params = replace(cfg.initial, region=cfg.drop_region, approach=cfg.approach)  # checks the approach
         self.initial = cached(record, obj, params, regrasp, default_cache_dir() / "initial-states")
         if cfg.max_rise is not None:
             self.initial = within_rise(self.initial, self.built[0], obj.mesh.center_mass, cfg.max_rise)

@@ -29,6 +29,10 @@ from gomp_data.files import atomic_path, canonical_json, sha256_file
 from gomp_data.sim import RegraspParams, Settler, SimObject, TopDownRegrasp
 
 
+APPROACHES = ("any", "fixed")
+"""`InitialParams.approach`'s choices."""
+
+
 @dataclass(frozen=True)
 class InitialParams:
     drops: int = 96
@@ -36,18 +40,26 @@ class InitialParams:
     grasps_tried: int = 16
     """Grasps tried per pose, those approaching most nearly from above."""
     seed: int = 0
-    approach: str = "any"
-    """Which grasp a start must defeat (module docstring): "any" or "fixed"."""
     region: float | None = None
     """Half-width (m) of the square around the point under the gripper home where the drops fall;
     None: the field's whole workspace (`WORKSPACE_XY`, ±15 cm), where a start lies a median
     10–12 cm from the references (which sit 2–8 cm from that point)."""
+    approach: str = "any"
+    """Which grasp a start must defeat (module docstring): one of `APPROACHES`. With "fixed" the
+    drawing keeps every resting drop; the environment then leaves out those within a reference's
+    tolerances (`outside`), with the references closed under the object's symmetries where the
+    environment closes them, as its success test does."""
+
+    def __post_init__(self) -> None:
+        if self.approach not in APPROACHES:
+            raise ValueError(f"approach={self.approach!r}: choose one of {', '.join(APPROACHES)}")
 
 
 @dataclass
 class InitialStates:
     T_world_obj: np.ndarray
-    """(N, 4, 4) non-graspable resting poses."""
+    """(N, 4, 4) resting poses the approach's grasp fails on (with "fixed": every resting drop,
+    until `outside` removes those at a reference)."""
     dbar: np.ndarray
     """(N,) d̄ at each."""
     resting: int
@@ -55,7 +67,8 @@ class InitialStates:
 
 
 def draw(record: dict, obj: SimObject, params: InitialParams, regrasp: RegraspParams) -> InitialStates:
-    """Non-graspable resting poses of one object (its shard record and assets)."""
+    """Resting poses of one object (its shard record and assets) where `params.approach`'s
+    grasp fails: the MuJoCo trial's verdict for "any", every drop for "fixed" (`outside` decides)."""
     rng = np.random.default_rng([params.seed, int(hashlib.sha256(obj.object_id.encode()).hexdigest()[:8], 16)])
     poses = Settler(obj.xml).random_drops(obj.mesh.vertices, params.drops, rng, drop_square(params.region))
     grasps = np.asarray(record["grasp_T_obj_grasp"], dtype=np.float64)[np.asarray(record["grasp_success"], dtype=bool)]
@@ -102,8 +115,11 @@ def within_rise(states: InitialStates, refs: np.ndarray, com: np.ndarray, max_ri
 
 def cached(record: dict, obj: SimObject, params: InitialParams, regrasp: RegraspParams, folder: Path) -> InitialStates:
     """`draw`, read from `folder` when the same assets and parameters drew it before."""
+    settings = asdict(params)
+    if settings["approach"] == "any":  # the key as it was before the setting, so that earlier draws stay valid
+        del settings["approach"]
     key = canonical_json({"mesh": sha256_file(obj.assets / "mesh.obj"), "xml": sha256_file(obj.xml),
-                          "params": asdict(params), "regrasp": asdict(regrasp)})
+                          "params": settings, "regrasp": asdict(regrasp)})
     path = Path(folder) / f"{obj.object_id}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
     if path.exists():
         with np.load(path) as saved:

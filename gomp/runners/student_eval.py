@@ -105,7 +105,7 @@ def evaluate(student: dict, sets: GraspSets, objects: list[str], config: LoopCon
     seen = set(student.get("training_objects", []))
     period = env.cfg.control_period
     return {"checkpoint_iteration": student["iteration"], "graspsets": sets.url, "epsilon": config.epsilon,
-            "window": config.window, "stopping_chosen_on": {k: own.get(k) for k in ("objects", "starts", "perturbation")},
+            "window": config.window, "stopping_chosen_on": {k: own.get(k) for k in ("objects", "starts", "perturbation", "approach")},
             "refine": asdict(config.refine) if config.refine else None, **settings,
             "episodes_per_object": config.episodes, "left_out": left_out,
             "overall": summary(episodes, period), "seen": summary([e for e in episodes if e["object_id"] in seen], period),

@@ -68,13 +68,15 @@ class TeacherConfig:
     of samples; at 64 environments here one holds 640, and eight passes over them (32 Adam steps)
     move the policy's KL past rsl_rl's adaptive bound however small the rate, which holds the
     rate at its floor, 1e-5, and the update takes two thirds of an iteration. Two passes at 128
-    environments kept the rate at 1e-4 to 3e-4 and ran 3 times the samples a second, learning the
+    environments kept the rate at 1e-4 to 3e-4 and ran 2.6 times the samples a second, learning the
     near pushes as fast per sample (BENCHMARKS.md, issue 18, check Y)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.schedule not in ("fixed", "adaptive"):
             raise ConfigError(f"schedule={self.schedule!r}: choose fixed or adaptive")
+        if self.learning_epochs < 1:
+            raise ConfigError(f"learning_epochs={self.learning_epochs}: choose at least 1")
 
 
 def stage(iteration: int, config: TeacherConfig) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -118,13 +120,13 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
                  resume: bool) -> tuple[TeacherConfig, list[str] | None, dict]:
     """The configuration, objects and environment settings to train with: the caller's, or with
     `resume` and a `teacher.json` in `out`, the run's own (its PPO settings, objects, starts, their
-    perturbation, largest rise and drop region, episode length, robot) with only the iteration count from the caller, since a continued
+    perturbation, largest rise and drop region, episode length, robot, symmetry, approach) with only the iteration count from the caller, since a continued
     run must be the same run. Settings an older `teacher.json` lacks take today's defaults."""
     path = out / "teacher.json"
     if not (resume and path.exists()):
         return config, objects, env_config
     meta = json.loads(path.read_text())
-    own = {"symmetric": EnvConfig.symmetric} | meta.get("env", {})  # a record from before `symmetric` trained without
+    own = {"symmetric": EnvConfig.symmetric, "approach": EnvConfig.approach} | meta.get("env", {})  # a record from before these trained without
     return saved_config(meta, config), meta["training_objects"], env_config | own | training_starts(meta)
 
 
@@ -134,7 +136,8 @@ TRAINING_STARTS = ("starts", "perturbation", "max_rise", "drop_region", "episode
 """The environment settings that shape a training run's episodes, recorded in `teacher.json`
 beside the robot. Distillation takes them (the student learns where the teacher is competent);
 evaluation takes none of them: the paper's test starts from every non-graspable pose unless the
-caller chooses other starts."""
+caller chooses other starts. What "non-graspable" means (`approach`) is the task's definition,
+not a choice of training starts, so it is in `ENV_RECORDED`: a policy is tested on its own task."""
 
 
 def training_starts(settings: dict) -> dict:
