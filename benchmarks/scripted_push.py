@@ -5,7 +5,9 @@ physics can do the push that PPO plateaus on (BENCHMARKS.md, issue 18, checks Lâ
         [--tilt-deg 30] [--env '{"starts": "perturbed", "perturbation": 0.3}'] [--json FILE]
 
 Per episode it reads the privileged state (the object's pose and its nearest reference, as the
-critic does) and turns the object about the vertical towards that reference: it takes the
+critic does). While the object's centre is more than `SHIFT_DONE` from that reference's, it
+slides it there: goes down behind the object and pushes through its centre towards the
+reference. Then it turns the object about the vertical towards the reference: it takes the
 object's long horizontal axis from its cloud, goes down beside one end of it, pushes that end
 sideways (the torque's sign from the yaw still to go), and lifts the hand away once the yaw
 is within `--done-deg`, so that the object can come to rest; `--tilt-deg` leans the hand
@@ -46,6 +48,9 @@ LEVER = 0.35
 """Where along the long axis the hand pushes, as a share of the object's half-length from its centre."""
 MAX_PUSH = 0.1
 """The longest push commanded before the hand lifts and plans again (m)."""
+SHIFT_DONE = 0.02
+"""How near the object's centre must come to the reference's on the table before the pusher
+turns it (m): within the success test's 5 cm, with room for the turn's own slide."""
 PATIENCE = 60
 """Steps a phase may take before the pusher gives up on it and plans again (a hand that cannot
 get down beside the object, or an object that does not come to rest within the tolerance)."""
@@ -75,6 +80,19 @@ def plan(cloud: np.ndarray, yaw: float, side: float) -> tuple[np.ndarray, np.nda
     return np.array([*start, tip + TIP_BELOW_TCP]), push, top
 
 
+def plan_shift(cloud: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Where to start a slide of the object towards `target` (a table point, xy) and its
+    direction, as `plan` gives a turn's: the TCP behind the object's centre, on the line to the
+    target, so that the push passes through the centre and turns it least."""
+    xy = cloud[:, :2]
+    centre = xy.mean(0)
+    push = (target - centre) / max(float(np.linalg.norm(target - centre)), 1e-9)
+    start = centre - push * (-((xy - centre) @ push).min() + STANDOFF)
+    top = float(cloud[:, 2].max())
+    tip = float(np.clip(0.5 * top, 0.008, TIP_HEIGHT))
+    return np.array([*start, tip + TIP_BELOW_TCP]), push, top
+
+
 def hand_rotation(push: np.ndarray, tilt: float) -> Rotation:
     """The hand turned so that its thin side (gripper y) faces along the push and leaning
     `tilt` (rad) forward about the horizontal across it, so that the fingertips lead: pointing
@@ -98,6 +116,8 @@ class Pusher:
         self.phase = np.full(n, APPROACH)
         self.goal, self.direction = np.zeros((n, 3)), np.zeros((n, 2))
         self.sign, self.top, self.pushed = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.sliding = np.zeros(n, dtype=bool)
+        """Whether the current push slides the object towards the reference (else it turns it)."""
         self.steps = np.zeros(n, dtype=int)
         """Steps spent in the current phase."""
 
@@ -106,10 +126,32 @@ class Pusher:
         during a push, which then ends at the sign's change)."""
         return yaw_to_go(T_obj, self.env.field.refs[i, self.env.field.anchor[i]].numpy())
 
+    def shift(self, i: int, T_obj: np.ndarray) -> np.ndarray:
+        """The table offset (xy, m) from the object's centre to the nearest reference's."""
+        return self.env.field.refs[i, self.env.field.anchor[i], :2, 3].numpy() - T_obj[:2, 3]
+
     def replan(self, i: int, T_obj: np.ndarray, cloud: np.ndarray) -> None:
-        yaw = self.yaw(i, T_obj)
-        self.goal[i], self.direction[i], self.top[i] = plan(cloud, yaw, self.rng.choice([-1.0, 1.0]))
+        yaw, shift = self.yaw(i, T_obj), self.shift(i, T_obj)
+        self.sliding[i] = np.linalg.norm(shift) > SHIFT_DONE
+        if self.sliding[i]:
+            self.goal[i], self.direction[i], self.top[i] = plan_shift(cloud, cloud[:, :2].mean(0) + shift)
+        else:
+            self.goal[i], self.direction[i], self.top[i] = plan(cloud, yaw, self.rng.choice([-1.0, 1.0]))
         self.sign[i], self.pushed[i], self.phase[i], self.steps[i] = np.sign(yaw), 0.0, APPROACH, 0
+
+    def pushed_enough(self, i: int, T_obj: np.ndarray, yaw: float) -> bool:
+        """Whether the current push is over: the slide within `SHIFT_DONE` (or past the
+        reference), the turn within `done` (or past it), or either longer than `MAX_PUSH`."""
+        if self.pushed[i] > MAX_PUSH:
+            return True
+        if self.sliding[i]:
+            shift = self.shift(i, T_obj)
+            return np.linalg.norm(shift) < SHIFT_DONE or float(shift @ self.direction[i]) < 0
+        return abs(np.degrees(yaw)) < self.done or np.sign(yaw) != self.sign[i]
+
+    def finished(self, i: int, T_obj: np.ndarray, yaw: float) -> bool:
+        """Whether the object is where the pusher wants it: near the reference and turned to it."""
+        return np.linalg.norm(self.shift(i, T_obj)) <= SHIFT_DONE and abs(np.degrees(yaw)) < self.done
 
     def actions(self, state: dict, cloud: np.ndarray) -> np.ndarray:
         """This step's commands (N, 6) in [âˆ’1, 1] from the environments' state and the objects'
@@ -140,12 +182,12 @@ class Pusher:
             elif self.phase[i] == PUSH:
                 target[i] = [*(tcp[i, :2] + self.direction[i] * PUSH_STEP), self.goal[i, 2]]
                 self.pushed[i] += PUSH_STEP
-                if abs(np.degrees(yaw)) < self.done or np.sign(yaw) != self.sign[i] or self.pushed[i] > MAX_PUSH:
+                if self.pushed_enough(i, state["T_obj"][i], yaw):
                     self.phase[i], self.steps[i] = LIFT, 0
             if self.phase[i] == LIFT:
                 target[i] = [*tcp[i, :2], high + 0.05]
-                if tcp[i, 2] > high + 0.04 and abs(np.degrees(yaw)) >= self.done:
-                    self.replan(i, state["T_obj"][i], cloud[i])  # not turned far enough: again
+                if tcp[i, 2] > high + 0.04 and not self.finished(i, state["T_obj"][i], yaw):
+                    self.replan(i, state["T_obj"][i], cloud[i])  # not there yet: again
             self.steps[i] += 1
             if self.steps[i] > PATIENCE and self.phase[i] != PUSH:
                 self.replan(i, state["T_obj"][i], cloud[i])
