@@ -75,9 +75,7 @@ def plan(cloud: np.ndarray, yaw: float, side: float) -> tuple[np.ndarray, np.nda
     push = v * np.sign(yaw)  # (a·u) × (F·v) = a·F·z: a push along +v at the +u end turns the object positively
     end = centre + LEVER * along.max() * u
     start = end - push * (np.abs(across).max() + STANDOFF)
-    top = float(cloud[:, 2].max())
-    tip = float(np.clip(0.5 * top, 0.008, TIP_HEIGHT))
-    return np.array([*start, tip + TIP_BELOW_TCP]), push, top
+    return np.array([*start, tcp_height(cloud)]), push, float(cloud[:, 2].max())
 
 
 def plan_shift(cloud: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -88,9 +86,13 @@ def plan_shift(cloud: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.nd
     centre = xy.mean(0)
     push = (target - centre) / max(float(np.linalg.norm(target - centre)), 1e-9)
     start = centre - push * (-((xy - centre) @ push).min() + STANDOFF)
-    top = float(cloud[:, 2].max())
-    tip = float(np.clip(0.5 * top, 0.008, TIP_HEIGHT))
-    return np.array([*start, tip + TIP_BELOW_TCP]), push, top
+    return np.array([*start, tcp_height(cloud)]), push, float(cloud[:, 2].max())
+
+
+def tcp_height(cloud: np.ndarray) -> float:
+    """The TCP's height for a push: the fingertips at half the object's height, within 8 mm to
+    `TIP_HEIGHT` above the table."""
+    return float(np.clip(0.5 * cloud[:, 2].max(), 0.008, TIP_HEIGHT)) + TIP_BELOW_TCP
 
 
 def hand_rotation(push: np.ndarray, tilt: float) -> Rotation:

@@ -310,9 +310,9 @@ def test_a_fixed_approach_also_starts_on_the_faces_a_grasp_works_from(env, build
         starts, free = obj.initial.T_world_obj, env.objects[0].initial.T_world_obj
         assert obj.initial.resting == env.objects[0].initial.resting
         assert not near_a_reference(starts, obj.start_refs).any()
-        gap = np.abs(free[:, None] - starts[None]).max((2, 3))  # each free start's distance to the fixed starts
-        assert (gap.min(1) < 1e-12).all() and len(starts) > len(free), (len(starts), len(free))
-        extra = starts[np.abs(starts[:, None] - free[None]).max((2, 3)).min(1) > 1e-12]
+        gap = np.abs(starts[:, None] - free[None]).max((2, 3))  # [fixed, free]: how far apart each pair of poses is
+        assert (gap.min(0) < 1e-12).all() and len(starts) > len(free), (len(starts), len(free))
+        extra = starts[gap.min(1) > 1e-12]
         sets = shards.open(str(build))
         grasps = successful(sets.record("cracker_box"))
         trial = TopDownRegrasp(SimObject(sets.local_assets("cracker_box")), RegraspParams.from_build(sets.manifest["build"]))
