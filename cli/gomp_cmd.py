@@ -38,6 +38,15 @@ def train(
                                    help="teacher: PPO's passes over each rollout (the paper's 8; 2 at --envs 128 ran 2.6 "
                                         "times the samples a second here, BENCHMARKS.md issue 18 check Y)."),
     iterations: int = typer.Option(5500, "--iterations", min=1, help="teacher: PPO iterations in all (with --resume too)."),
+    velocity_start: int = typer.Option(2000, "--velocity-start", min=0,
+                                       help="teacher: the iteration the at-rest speeds start to tighten at (the velocity curriculum)."),
+    action_start: int = typer.Option(4000, "--action-start", min=0,
+                                     help="teacher: the iteration the action scale starts to shrink at (the action-scale stage)."),
+    ramp: int = typer.Option(500, "--ramp", min=0,
+                             help="teacher: iterations each curriculum takes; 0: a step (with both starts 0, the final stage from the first iteration)."),
+    init: Path = typer.Option(None, "--init", exists=True, dir_okay=False,
+                              help="teacher: start the actor from this policy (a teacher.pt or model_<it>.pt): fine-tuning, "
+                                   "or PPO from a cloned actor (benchmarks/warm_start.py); the critic starts fresh."),
     objects: str = typer.Option(None, "--objects", help="teacher: comma-separated object ids; default the training split."),
     resume: bool = typer.Option(False, "--resume", help="teacher: continue from the newest checkpoint in --out, with the run's own settings (only --iterations changes)."),
     robot: Path = typer.Option(None, "--robot", exists=True, dir_okay=False,
@@ -81,7 +90,9 @@ def train(
     _check_task(task)
     sets = open_sets(graspsets)
     if task == "teacher":
-        _train_teacher(sets, out, envs, ppo_epochs, iterations, objects.split(",") if objects else None, resume, seed,
+        _train_teacher(sets, out, {"envs": envs, "iterations": iterations, "learning_epochs": ppo_epochs, "seed": seed,
+                                   "velocity_start": velocity_start, "action_start": action_start, "ramp": ramp},
+                       objects.split(",") if objects else None, resume, init,
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
                                                      "drop_region": drop_region, "episode_steps": episode_steps, "symmetric": symmetric,
                                                      "approach": approach, "objective": objective, "references": references}
@@ -152,26 +163,27 @@ def _robot(robot: Path | None, site: str) -> dict:
     return {"robot": str(robot.resolve()), "robot_site": site} if robot else {}
 
 
-def _train_teacher(sets, out: Path, envs: int, epochs: int, iterations: int, objects: list[str] | None, resume: bool, seed: int,
+def _train_teacher(sets, out: Path, config: dict, objects: list[str] | None, resume: bool, init: Path | None,
                    env_config: dict) -> None:
     from gomp.runners.teacher import TeacherConfig, train as train_teacher
     from gomp_data.errors import GompDataError
 
     _check_run_folder(out, resume, "teacher")
+    if init and resume:
+        raise usage_error("--init starts a fresh run; --resume continues one from its own checkpoint (and its own start)")
     unknown = sorted(set(objects or []) - set(sets.object_ids))
     if unknown:
         raise usage_error(f"--objects: {', '.join(unknown)} not in {sets.url} (objects with references only)")
     with progress() as bar:
-        task_id = bar.add_task("PPO iterations (drawing initial states first)", total=iterations)
+        task_id = bar.add_task("PPO iterations (drawing initial states first)", total=config["iterations"])
 
         def report(it: int, point: dict) -> None:
             rate = "" if point["success_rate"] is None else f"  success {point['success_rate']:.0%}"
             bar.update(task_id, completed=it + 1, description=f"iteration {it}{rate}")
 
         try:
-            curve = train_teacher(sets, out, TeacherConfig(envs=envs, iterations=iterations, learning_epochs=epochs, seed=seed),
-                                  resume=resume,
-                                  objects=objects, progress=report, **env_config)
+            curve = train_teacher(sets, out, TeacherConfig(**config), resume=resume, objects=objects, progress=report,
+                                  init=init, **env_config)
         except (GompDataError, ValueError) as e:
             raise usage_error(str(e))
     rates = [c["success_rate"] for c in curve[-20:] if c["success_rate"] is not None]

@@ -38,8 +38,12 @@ def test_the_curricula_ramp_from_the_papers_start_to_its_end():
     assert speeds == pytest.approx(tuple((a + b) / 2 for a, b in zip(*REST_SPEEDS))) and scale == ACTION_SCALES[0]
     speeds, scale = stage(40, config)
     assert speeds == pytest.approx(REST_SPEEDS[1]) and scale == pytest.approx(ACTION_SCALES[1])
+    assert stage(0, TeacherConfig(velocity_start=0, action_start=0, ramp=0)) == (REST_SPEEDS[1], ACTION_SCALES[1])
+    assert stage(29, TeacherConfig(velocity_start=10, action_start=30, ramp=0)) == (REST_SPEEDS[1], ACTION_SCALES[0])
     with pytest.raises(ConfigError, match="schedule"):
         TeacherConfig(schedule="cosine")
+    with pytest.raises(ConfigError, match="ramp"):
+        TeacherConfig(ramp=-1)
 
 
 def test_ppos_epochs_reach_rsl_rls_algorithm():
@@ -94,6 +98,29 @@ def test_a_short_run_checkpoints_and_resumes(sets, trained):
                                               for k in exported["actor_state_dict"])
 
 
+def test_a_run_initialised_from_a_policy_starts_its_actor_there(sets, trained, tmp_path):
+    """The actor starts from the policy's weights (PPO moves them a little in an iteration; a
+    fresh actor of another seed is far from them), the critic fresh; the record says where it
+    began, and a policy whose actor reads other observations is refused by name."""
+    policy_path = trained[0] / "teacher.pt"
+    policy = torch.load(policy_path, weights_only=False)["actor_state_dict"]
+    config = TeacherConfig(envs=4, iterations=1, mini_batches=2, seed=1)
+
+    def farthest(out: Path) -> float:
+        actor = torch.load(out / "model_0.pt", weights_only=False)["actor_state_dict"]
+        return max(float((actor[k].float() - policy[k].float()).abs().max()) for k in policy if k.startswith("mlp"))
+
+    train(sets, tmp_path / "fresh", config, **ENV)
+    train(sets, tmp_path / "init", config, init=policy_path, **ENV)
+    assert farthest(tmp_path / "init") < 0.02 < farthest(tmp_path / "fresh")
+    assert json.loads((tmp_path / "init" / "teacher.json").read_text())["initialised_from"] == str(policy_path.resolve())
+    other = torch.load(policy_path, weights_only=False)
+    other["obs_groups"] = other["obs_groups"] | {"actor": ["policy", "cloud", "goal"]}
+    torch.save(other, tmp_path / "other.pt")
+    with pytest.raises(ConfigError, match="is not this run's"):
+        train(sets, tmp_path / "refused", config, init=tmp_path / "other.pt", **ENV)
+
+
 @pytest.mark.parametrize("checkpoint", ["teacher.pt", "model_1.pt"])
 def test_eval_runs_the_policy_and_reports_table_1s_columns(sets, trained, checkpoint, tmp_path):
     """The exported policy and rsl_rl's own checkpoint (read with teacher.json beside it)."""
@@ -111,10 +138,11 @@ def test_eval_runs_the_policy_and_reports_table_1s_columns(sets, trained, checkp
     assert (tmp_path / "eval.png").stat().st_size > 0 and "cracker_box" in result.stdout
 
 
-def test_the_cli_refuses_a_file_and_a_resume_with_nothing_to_resume(sets, tmp_path):
+def test_the_cli_refuses_what_it_cannot_train(sets, trained, tmp_path):
     env = os.environ | {"GOMP_DATA_CACHE": str(tmp_path / "cache")}
     for args, said in ((["--out", str(tmp_path / "t.pt")], "writes a folder"),
                        (["--out", str(tmp_path / "none"), "--resume"], "no checkpoint"),
+                       (["--out", str(trained[0]), "--resume", "--init", str(trained[0] / "teacher.pt")], "--init starts a fresh run"),
                        (["--out", str(tmp_path / "x"), "--objects", "no_such_thing"], "no_such_thing")):
         result = subprocess.run([GOMP, "train", "--graspsets", sets.url, "--task", "teacher", *args],
                                 capture_output=True, text=True, env=env)

@@ -12,6 +12,7 @@ rsl_rl's printed statistics (`train.log`) go to DIR as well.
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import pickle
 import re
@@ -49,6 +50,8 @@ class TeacherConfig:
     action_start: int = 4000
     """Iteration at which the action scale starts to shrink (the action-scale stage)."""
     ramp: int = 500
+    """Iterations each curriculum takes from its start to its end; 0: a step at the start (a run
+    initialised from a policy trained at the final stage starts there with starts of 0)."""
     entropy_coef: float = 0.01
     """PPO's entropy bonus; the paper's is 0. With none, a run's policy std fell from 1.0 to 0.10
     in 1,355 iterations while no episode had succeeded (BENCHMARKS.md, issue 18): exploration
@@ -77,13 +80,15 @@ class TeacherConfig:
             raise ConfigError(f"schedule={self.schedule!r}: choose fixed or adaptive")
         if self.learning_epochs < 1:
             raise ConfigError(f"learning_epochs={self.learning_epochs}: choose at least 1")
+        if self.ramp < 0:
+            raise ConfigError(f"ramp={self.ramp}: choose 0 (a step) or more iterations")
 
 
 def stage(iteration: int, config: TeacherConfig) -> tuple[tuple[float, float], tuple[float, float]]:
     """The curricula at an iteration: linear from each start over `ramp` iterations."""
     def between(pair, start: int) -> tuple[float, float]:
-        t = float(np.clip((iteration - start) / config.ramp, 0.0, 1.0))
-        return tuple(a + t * (b - a) for a, b in zip(*pair))  # type: ignore[return-value]
+        t = float(np.clip((iteration - start) / config.ramp, 0.0, 1.0)) if config.ramp else float(iteration >= start)
+        return tuple((1 - t) * a + t * b for a, b in zip(*pair))  # type: ignore[return-value]
 
     return between(REST_SPEEDS, config.velocity_start), between(ACTION_SCALES, config.action_start)
 
@@ -160,8 +165,12 @@ def latest_checkpoint(folder: Path) -> Path | None:
 
 
 def train(sets: GraspSets, out: Path, config: TeacherConfig = TeacherConfig(), resume: bool = False,
-          objects: list[str] | None = None, progress: Callable[[int, dict], None] | None = None, **env_config) -> list[dict]:
-    """Train (or, with `resume`, continue) the teacher into folder `out`; returns the curve."""
+          objects: list[str] | None = None, progress: Callable[[int, dict], None] | None = None,
+          init: Path | None = None, **env_config) -> list[dict]:
+    """Train (or, with `resume`, continue) the teacher into folder `out`; returns the curve. With
+    `init` (a policy file or checkpoint, `read_policy`) a fresh run's actor starts from that
+    policy's: its weights, observation normalisation and action std (fine-tuning, or PPO from a
+    behaviour-cloned actor); the critic starts fresh."""
     config, objects, env_config = run_settings(out, config, objects, env_config, resume)
     objects = objects or [i for i in sets.split().side("training") if i in sets.object_ids]
     if not objects:
@@ -171,21 +180,20 @@ def train(sets: GraspSets, out: Path, config: TeacherConfig = TeacherConfig(), r
     env = GompEnv(sets, config.envs, objects=objects, seed=config.seed, **env_config)
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics
-            return _learn(env, sets, out, config, resume, progress, env_config)
+            return _learn(env, sets, out, config, resume, progress, env_config, init)
     finally:
         env.close()
 
 
 def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resume: bool,
-           progress: Callable[[int, dict], None] | None, env_config: dict) -> list[dict]:
-    meta = {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
-            "env": {k: env_config[k] for k in ENV_RECORDED if k in env_config},
-            **training_starts(env_config), "split": sets.split().to_dict(),
-            "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
-            "shards": {s["path"]: s["sha256"] for s in sets.shards}}
+           progress: Callable[[int, dict], None] | None, env_config: dict, init: Path | None) -> list[dict]:
+    meta = run_record(sets, env, config, env_config) | initialisation(out, resume, init)
     atomic_write_text(out / "teacher.json", json.dumps(meta, indent=2) + "\n")
-    runner = OnPolicyRunner(env, runner_config(config, goal_conditioned(meta["env"])), log_dir=str(out), device="cpu")
+    cfg = runner_config(config, goal_conditioned(meta["env"]))
+    runner = OnPolicyRunner(env, copy.deepcopy(cfg), log_dir=str(out), device="cpu")
     curve, done = resumed(runner, out, resume)
+    if done == 0 and "initialised_from" in meta:
+        start_from(runner, cfg, Path(meta["initialised_from"]))
     env.set_stage(*stage(done, config))
 
     def after_iteration(runner: OnPolicyRunner, it: int, losses: dict, stats: dict) -> None:
@@ -199,6 +207,43 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
     run_to(runner, config.iterations, done, after_iteration)
     write_curve(curve, out)
     return curve
+
+
+def run_record(sets: GraspSets, env: GompEnv, config: TeacherConfig, env_config: dict) -> dict:
+    """What `teacher.json` and a policy file record of a run: its configuration, environment
+    settings, training starts and objects, the build's split and shards."""
+    return {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
+            "env": {k: env_config[k] for k in ENV_RECORDED if k in env_config},
+            **training_starts(env_config), "split": sets.split().to_dict(),
+            "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
+            "shards": {s["path"]: s["sha256"] for s in sets.shards}}
+
+
+def initialisation(out: Path, resume: bool, init: Path | None) -> dict:
+    """The record's `initialised_from`: the policy a fresh run's actor starts from (`init`), or
+    with `resume` the run's own, so that a continued run keeps saying where it began."""
+    path = out / "teacher.json"
+    if resume and path.exists():
+        return {k: v for k, v in json.loads(path.read_text()).items() if k == "initialised_from"}
+    return {"initialised_from": str(Path(init).resolve())} if init else {}
+
+
+def start_from(runner: OnPolicyRunner, cfg: dict, path: Path) -> None:
+    """The runner's actor (made from `cfg`, `runner_config`) set to the policy's at `path`
+    (`read_policy`); ConfigError when that actor reads other observations or is another network.
+    Its initial std may differ: the std is one of the weights loaded."""
+    policy = read_policy(path)
+
+    def network(actor_cfg: dict) -> dict:
+        return {k: v for k, v in actor_cfg.items() if k != "distribution_cfg"}
+
+    if policy["obs_groups"]["actor"] != cfg["obs_groups"]["actor"] or network(policy["actor_cfg"]) != network(cfg["actor"]):
+        raise ConfigError(f"{path}: its actor ({policy['actor_cfg']['class_name']} on {policy['obs_groups']['actor']}) "
+                          f"is not this run's ({cfg['actor']['class_name']} on {cfg['obs_groups']['actor']})")
+    try:
+        runner.alg.get_policy().load_state_dict(policy["actor_state_dict"])
+    except RuntimeError as e:
+        raise ConfigError(f"{path}: its actor does not fit this run's observations ({e})") from e
 
 
 def resumed(runner: OnPolicyRunner, out: Path, resume: bool) -> tuple[list[dict], int]:

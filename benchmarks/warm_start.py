@@ -1,0 +1,141 @@
+"""The teacher's actor cloned from the hand-coded pusher, as a start for PPO (BENCHMARKS.md,
+issue 18, check Z).
+
+    .venv/bin/python benchmarks/warm_start.py --graspsets OUT --objects a,b --out DIR [--envs 32] [--steps 200000] \
+        [--noise 0.2] [--std 0.3] [--epochs 30] [--env '{"approach": "fixed", ...}']
+
+The pusher (`scripted_push.Pusher`) reads the privileged state, the reference nearest the object;
+the actor does not: it sees what PPO's actor sees (`policy`, `cloud`), so what it learns to copy
+it must infer from the object's pose and shape. The steps of the pusher's successful episodes are
+the demonstrations and its commands their labels. The commands executed carry Gaussian noise
+(`--noise`; DART, Laskey et al. 2017): the demonstrations then hold the states a slightly wrong
+actor reaches and how the pusher recovers from them, and the previous action in the observation
+no longer gives the label away. The actor (the teacher's network, `runner_config`) is fit to the
+labels by mean squared error on its mean action with its std set to `--std`, and written as a
+policy file, `DIR/teacher.pt`: `gomp eval --task teacher` measures it, `gomp train --init` starts
+PPO from it. `DIR/demonstrations.json` holds the pusher's episodes and the fit's losses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from rsl_rl.utils import resolve_class
+from tensordict import TensorDict
+
+sys.path.insert(0, str(Path(__file__).parent))
+from scripted_push import Pusher  # noqa: E402
+
+from gomp.envs import GompEnv  # noqa: E402
+from gomp.modules.point_model import POINTS  # noqa: E402
+from gomp.runners.teacher import POLICY, TeacherConfig, policy_file, run_record, runner_config  # noqa: E402
+from gomp_data.shards import GraspSets  # noqa: E402
+
+
+def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.random.Generator
+            ) -> tuple[TensorDict, torch.Tensor, list[dict]]:
+    """About `steps` env-steps of the pusher with noisy execution: the actor's observations
+    (`policy`, the cloud's first POINTS) and the pusher's own commands at the steps of its
+    successful episodes, and every episode that ended."""
+    observed: dict[str, list] = {"policy": [], "cloud": []}
+    commanded = []
+    start = np.zeros(env.num_envs, dtype=int)  # the step each environment's episode began at
+    kept: list[tuple[int, int]] = []  # (step, environment) of the demonstrations
+    episodes: list[dict] = []
+    obs, state = env.get_observations(), env.state()
+    for i in range(env.num_envs):
+        pusher.replan(i, state["T_obj"][i], obs["cloud"][i].double().numpy())
+    for t in range(steps // env.num_envs):
+        command = pusher.actions(state, obs["cloud"].double().numpy())
+        observed["policy"].append(obs["policy"])
+        observed["cloud"].append(obs["cloud"][:, :POINTS].clone())  # not a view that keeps the whole cloud
+        commanded.append(torch.from_numpy(command).float())
+        executed = np.clip(command + noise * rng.standard_normal(command.shape), -1, 1)
+        obs, _, done, _ = env.step(torch.from_numpy(executed).float())
+        state = env.state()
+        for e in env.episodes:
+            i = e["env"]
+            if e["success"] and not e["unstable"]:
+                kept += [(s, i) for s in range(start[i], t + 1)]
+            start[i] = t + 1
+            episodes.append({k: e[k] for k in ("object_id", "start", "success", "unstable", "steps")})
+        env.episodes.clear()
+        for i in np.flatnonzero(done.numpy()):
+            pusher.replan(i, state["T_obj"][i], obs["cloud"][i].double().numpy())
+    steps_at, envs_at = (torch.tensor(c) for c in zip(*kept)) if kept else (torch.zeros(0, dtype=torch.long),) * 2
+    demonstrations = TensorDict({k: torch.stack(v)[steps_at, envs_at] for k, v in observed.items()}, batch_size=[len(kept)])
+    return demonstrations, torch.stack(commanded)[steps_at, envs_at], episodes
+
+
+def fit(actor: torch.nn.Module, obs: TensorDict, labels: torch.Tensor, epochs: int, batch: int, lr: float) -> list[float]:
+    """The actor's mean action fit to `labels` (mean squared error, Adam), its observation
+    normalisation set from the demonstrations first; the mean loss of each epoch."""
+    actor.train()
+    actor.update_normalization(obs)
+    optimiser = torch.optim.Adam([p for n, p in actor.named_parameters() if "std" not in n], lr=lr)
+    losses = []
+    for _ in range(epochs):
+        order, total = torch.randperm(len(labels)), 0.0
+        for chunk in order.split(batch):
+            loss = (actor(obs[chunk]) - labels[chunk]).square().mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * len(chunk)
+        losses.append(total / len(labels))
+    return losses
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--graspsets", required=True)
+    parser.add_argument("--objects")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--envs", type=int, default=32)
+    parser.add_argument("--steps", type=int, default=200_000, help="env-steps of the pusher")
+    parser.add_argument("--noise", type=float, default=0.2, help="std of the noise on the executed commands")
+    parser.add_argument("--std", type=float, default=0.3, help="the cloned policy's action std")
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--batch", type=int, default=512)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--env", default='{}', help="EnvConfig fields, JSON: those of the PPO run it starts")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.manual_seed(args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sets, env_config = GraspSets(args.graspsets), json.loads(args.env)
+    env = GompEnv(sets, args.envs, objects=args.objects.split(",") if args.objects else None, seed=args.seed, **env_config)
+    began = time.perf_counter()
+    try:
+        obs, labels, episodes = collect(env, Pusher(env, 0.0, 6.0, args.seed), args.steps, args.noise,
+                                        np.random.default_rng(args.seed))
+        collected = time.perf_counter() - began
+        config = TeacherConfig(envs=args.envs, init_std=args.std, seed=args.seed)
+        actor_class, actor_cfg = resolve_class(runner_config(config)["actor"])
+        actor = actor_class(obs[:1], runner_config(config)["obs_groups"], "actor", 6, **actor_cfg)
+        losses = fit(actor, obs, labels, args.epochs, args.batch, args.lr)
+        meta = run_record(sets, env, config, env_config)
+        torch.save(policy_file({k: v.detach().clone() for k, v in actor.state_dict().items()}, meta, 0,
+                               env.rest_speeds, env.action_scale), out / POLICY)
+    finally:
+        env.close()
+    by_object: dict[str, list] = {}
+    for e in episodes:
+        by_object.setdefault(e["object_id"], []).append(e["success"])
+    summary = {"command": " ".join(sys.argv), "episodes": len(episodes), "demonstrations": len(labels),
+               "success_rate": float(np.mean([e["success"] for e in episodes])),
+               "objects": {k: {"episodes": len(v), "success_rate": float(np.mean(v))} for k, v in sorted(by_object.items())},
+               "collect_s": collected, "fit_s": time.perf_counter() - began - collected, "losses": losses}
+    (out / "demonstrations.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(json.dumps({k: v for k, v in summary.items() if k != "losses"} | {"loss": [losses[0], losses[-1]]}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
