@@ -2,7 +2,7 @@
 issue 18, check Z).
 
     .venv/bin/python benchmarks/warm_start.py --graspsets OUT --objects a,b --out DIR [--envs 32] [--steps 200000] \
-        [--noise 0.2] [--std 0.3] [--epochs 30] [--env '{"approach": "fixed", ...}']
+        [--dagger 0] [--dagger-steps 100000] [--noise 0.2] [--std 0.3] [--epochs 30] [--env '{"approach": "fixed", ...}']
 
 The pusher (`scripted_push.Pusher`) reads the privileged state, the reference nearest the object;
 the actor does not: it sees what PPO's actor sees (`policy`, `cloud`), so what it learns to copy
@@ -13,7 +13,11 @@ actor reaches and how the pusher recovers from them, and the previous action in 
 no longer gives the label away. The actor (the teacher's network, `runner_config`) is fit to the
 labels by mean squared error on its mean action with its std set to `--std`, and written as a
 policy file, `DIR/teacher.pt`: `gomp eval --task teacher` measures it, `gomp train --init` starts
-PPO from it. `DIR/demonstrations.json` holds the pusher's episodes and the fit's losses.
+PPO from it. With `--dagger K`, K rounds follow: the actor acts, the pusher labels the states it
+reaches (all of them), and the actor is fit again to all the labels so far (DAgger), so that it
+learns what to do where its own mistakes take it. `DIR/demonstrations.json` holds each
+collection's episodes (the pusher's, then the actor's after each fit: a measure of the clone
+as it goes) and each fit's losses.
 """
 
 from __future__ import annotations
@@ -38,11 +42,13 @@ from gomp.runners.teacher import POLICY, TeacherConfig, policy_file, run_record,
 from gomp_data.shards import GraspSets  # noqa: E402
 
 
-def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.random.Generator
-            ) -> tuple[TensorDict, torch.Tensor, list[dict]]:
-    """About `steps` env-steps of the pusher with noisy execution: the actor's observations
-    (`policy`, the cloud's first POINTS) and the pusher's own commands at the steps of its
-    successful episodes, and every episode that ended."""
+def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.random.Generator,
+            actor: torch.nn.Module | None = None) -> tuple[TensorDict, torch.Tensor, list[dict]]:
+    """About `steps` env-steps with noisy execution: the actor's observations (`policy`, the
+    cloud's first POINTS) labelled with the pusher's commands, and every episode that ended.
+    Without `actor` the pusher acts and only the steps of its successful episodes are kept; with
+    one, the actor acts (its mean action) and every step is kept, the pusher's command at the
+    state the actor reached being the label (DAgger, Ross et al. 2011)."""
     observed: dict[str, list] = {"policy": [], "cloud": []}
     commanded = []
     start = np.zeros(env.num_envs, dtype=int)  # the step each environment's episode began at
@@ -56,12 +62,17 @@ def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.rand
         observed["policy"].append(obs["policy"])
         observed["cloud"].append(obs["cloud"][:, :POINTS].clone())  # not a view that keeps the whole cloud
         commanded.append(torch.from_numpy(command).float())
-        executed = np.clip(command + noise * rng.standard_normal(command.shape), -1, 1)
+        if actor is not None:
+            with torch.no_grad():
+                command_now = actor(TensorDict({k: v[-1] for k, v in observed.items()}, batch_size=[env.num_envs])).numpy()
+        else:
+            command_now = command
+        executed = np.clip(command_now + noise * rng.standard_normal(command.shape), -1, 1)
         obs, _, done, _ = env.step(torch.from_numpy(executed).float())
         state = env.state()
         for e in env.episodes:
             i = e["env"]
-            if e["success"] and not e["unstable"]:
+            if actor is not None or (e["success"] and not e["unstable"]):
                 kept += [(s, i) for s in range(start[i], t + 1)]
             start[i] = t + 1
             episodes.append({k: e[k] for k in ("object_id", "start", "success", "unstable", "steps")})
@@ -74,10 +85,8 @@ def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.rand
 
 
 def fit(actor: torch.nn.Module, obs: TensorDict, labels: torch.Tensor, epochs: int, batch: int, lr: float) -> list[float]:
-    """The actor's mean action fit to `labels` (mean squared error, Adam), its observation
-    normalisation set from the demonstrations first; the mean loss of each epoch."""
+    """The actor's mean action fit to `labels` (mean squared error, Adam); the mean loss of each epoch."""
     actor.train()
-    actor.update_normalization(obs)
     optimiser = torch.optim.Adam([p for n, p in actor.named_parameters() if "std" not in n], lr=lr)
     losses = []
     for _ in range(epochs):
@@ -92,6 +101,15 @@ def fit(actor: torch.nn.Module, obs: TensorDict, labels: torch.Tensor, epochs: i
     return losses
 
 
+def outcomes(episodes: list[dict], who: str) -> dict:
+    """Who acted in a collection, its episodes and success rate, overall and per object."""
+    by_object: dict[str, list] = {}
+    for e in episodes:
+        by_object.setdefault(e["object_id"], []).append(e["success"])
+    return {"acting": who, "episodes": len(episodes), "success_rate": float(np.mean([e["success"] for e in episodes])),
+            "objects": {k: {"episodes": len(v), "success_rate": float(np.mean(v))} for k, v in sorted(by_object.items())}}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--graspsets", required=True)
@@ -99,9 +117,11 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     parser.add_argument("--envs", type=int, default=32)
     parser.add_argument("--steps", type=int, default=200_000, help="env-steps of the pusher")
+    parser.add_argument("--dagger", type=int, default=0, help="rounds of the actor acting, the pusher labelling")
+    parser.add_argument("--dagger-steps", type=int, default=100_000, help="env-steps of the actor a round")
     parser.add_argument("--noise", type=float, default=0.2, help="std of the noise on the executed commands")
     parser.add_argument("--std", type=float, default=0.3, help="the cloned policy's action std")
-    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--epochs", type=int, default=30, help="passes over the demonstrations at each fit")
     parser.add_argument("--batch", type=int, default=512)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--env", default='{}', help="EnvConfig fields, JSON: those of the PPO run it starts")
@@ -110,31 +130,33 @@ def main() -> None:
     torch.manual_seed(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    sets, env_config = GraspSets(args.graspsets), json.loads(args.env)
+    sets, env_config, rng = GraspSets(args.graspsets), json.loads(args.env), np.random.default_rng(args.seed)
     env = GompEnv(sets, args.envs, objects=args.objects.split(",") if args.objects else None, seed=args.seed, **env_config)
+    pusher = Pusher(env, 0.0, 6.0, args.seed)
     began = time.perf_counter()
     try:
-        obs, labels, episodes = collect(env, Pusher(env, 0.0, 6.0, args.seed), args.steps, args.noise,
-                                        np.random.default_rng(args.seed))
-        collected = time.perf_counter() - began
+        obs, labels, episodes = collect(env, pusher, args.steps, args.noise, rng)
+        rounds = [outcomes(episodes, "pusher") | {"demonstrations": len(labels)}]
         config = TeacherConfig(envs=args.envs, init_std=args.std, seed=args.seed)
         actor_class, actor_cfg = resolve_class(runner_config(config)["actor"])
         actor = actor_class(obs[:1], runner_config(config)["obs_groups"], "actor", 6, **actor_cfg)
-        losses = fit(actor, obs, labels, args.epochs, args.batch, args.lr)
-        meta = run_record(sets, env, config, env_config)
-        torch.save(policy_file({k: v.detach().clone() for k, v in actor.state_dict().items()}, meta, 0,
-                               env.rest_speeds, env.action_scale), out / POLICY)
+        actor.update_normalization(obs)
+        rounds[-1]["losses"] = fit(actor, obs, labels, args.epochs, args.batch, args.lr)
+        for k in range(args.dagger):
+            more, more_labels, episodes = collect(env, pusher, args.dagger_steps, args.noise, rng, actor=actor)
+            actor.update_normalization(more)
+            obs, labels = torch.cat([obs, more]), torch.cat([labels, more_labels])
+            rounds.append(outcomes(episodes, f"actor after fit {k}") | {"demonstrations": len(labels)})
+            rounds[-1]["losses"] = fit(actor, obs, labels, args.epochs, args.batch, args.lr)
+            print(json.dumps({k: v for k, v in rounds[-1].items() if k != "objects"} | {"losses": rounds[-1]["losses"][-1]}))
+        torch.save(policy_file({k: v.detach().clone() for k, v in actor.state_dict().items()},
+                               run_record(sets, env, config, env_config), 0, env.rest_speeds, env.action_scale), out / POLICY)
     finally:
         env.close()
-    by_object: dict[str, list] = {}
-    for e in episodes:
-        by_object.setdefault(e["object_id"], []).append(e["success"])
-    summary = {"command": " ".join(sys.argv), "episodes": len(episodes), "demonstrations": len(labels),
-               "success_rate": float(np.mean([e["success"] for e in episodes])),
-               "objects": {k: {"episodes": len(v), "success_rate": float(np.mean(v))} for k, v in sorted(by_object.items())},
-               "collect_s": collected, "fit_s": time.perf_counter() - began - collected, "losses": losses}
+    summary = {"command": " ".join(sys.argv), "seconds": time.perf_counter() - began, "rounds": rounds}
     (out / "demonstrations.json").write_text(json.dumps(summary, indent=1) + "\n")
-    print(json.dumps({k: v for k, v in summary.items() if k != "losses"} | {"loss": [losses[0], losses[-1]]}, indent=1))
+    print(json.dumps([{k: v for k, v in r.items() if k != "objects"} | {"losses": [r["losses"][0], r["losses"][-1]]}
+                      for r in rounds], indent=1))
 
 
 if __name__ == "__main__":

@@ -44,6 +44,8 @@ def train(
                                      help="teacher: the iteration the action scale starts to shrink at (the action-scale stage)."),
     ramp: int = typer.Option(500, "--ramp", min=0,
                              help="teacher: iterations each curriculum takes; 0: a step (with both starts 0, the final stage from the first iteration)."),
+    critic_warmup: int = typer.Option(0, "--critic-warmup", min=0,
+                                      help="teacher: iterations at the start in which only the critic learns (for --init)."),
     init: Path = typer.Option(None, "--init", exists=True, dir_okay=False,
                               help="teacher: start the actor from this policy (a teacher.pt or model_<it>.pt): fine-tuning, "
                                    "or PPO from a cloned actor (benchmarks/warm_start.py); the critic starts fresh."),
@@ -91,7 +93,8 @@ def train(
     sets = open_sets(graspsets)
     if task == "teacher":
         _train_teacher(sets, out, {"envs": envs, "iterations": iterations, "learning_epochs": ppo_epochs, "seed": seed,
-                                   "velocity_start": velocity_start, "action_start": action_start, "ramp": ramp},
+                                   "velocity_start": velocity_start, "action_start": action_start, "ramp": ramp,
+                                   "critic_warmup": critic_warmup},
                        objects.split(",") if objects else None, resume, init,
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
                                                      "drop_region": drop_region, "episode_steps": episode_steps, "symmetric": symmetric,

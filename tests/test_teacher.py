@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict
+from dataclasses import asdict, replace
 import subprocess
 import sys
 from pathlib import Path
@@ -99,20 +99,25 @@ def test_a_short_run_checkpoints_and_resumes(sets, trained):
 
 
 def test_a_run_initialised_from_a_policy_starts_its_actor_there(sets, trained, tmp_path):
-    """The actor starts from the policy's weights (PPO moves them a little in an iteration; a
-    fresh actor of another seed is far from them), the critic fresh; the record says where it
-    began, and a policy whose actor reads other observations is refused by name."""
+    """The actor starts from the policy's weights (a fresh actor of another seed is far from
+    them), held through the critic's warm-up, then moved a little by PPO; its observation
+    normalisation stays the policy's; the critic starts fresh. The record says where it began,
+    and a policy whose actor reads other observations is refused by name."""
     policy_path = trained[0] / "teacher.pt"
     policy = torch.load(policy_path, weights_only=False)["actor_state_dict"]
-    config = TeacherConfig(envs=4, iterations=1, mini_batches=2, seed=1)
+    config = TeacherConfig(envs=4, iterations=2, mini_batches=2, seed=1, save_interval=1, critic_warmup=1)
 
-    def farthest(out: Path) -> float:
-        actor = torch.load(out / "model_0.pt", weights_only=False)["actor_state_dict"]
-        return max(float((actor[k].float() - policy[k].float()).abs().max()) for k in policy if k.startswith("mlp"))
+    def actor(out: Path, iteration: int) -> dict:
+        return torch.load(out / f"model_{iteration}.pt", weights_only=False)["actor_state_dict"]
 
-    train(sets, tmp_path / "fresh", config, **ENV)
+    def farthest(state: dict, prefix: str = "mlp") -> float:
+        return max(float((state[k].float() - policy[k].float()).abs().max()) for k in policy if k.startswith(prefix))
+
+    train(sets, tmp_path / "fresh", replace(config, iterations=1), **ENV)
     train(sets, tmp_path / "init", config, init=policy_path, **ENV)
-    assert farthest(tmp_path / "init") < 0.02 < farthest(tmp_path / "fresh")
+    assert farthest(actor(tmp_path / "fresh", 0)) > 0.02
+    assert all(torch.equal(actor(tmp_path / "init", 0)[k], policy[k]) for k in policy)  # the warm-up: only the critic learnt
+    assert 0 < farthest(actor(tmp_path / "init", 1)) < 0.02 and farthest(actor(tmp_path / "init", 1), "obs_normalizer") == 0
     assert json.loads((tmp_path / "init" / "teacher.json").read_text())["initialised_from"] == str(policy_path.resolve())
     other = torch.load(policy_path, weights_only=False)
     other["obs_groups"] = other["obs_groups"] | {"actor": ["policy", "cloud", "goal"]}

@@ -73,6 +73,10 @@ class TeacherConfig:
     rate at its floor, 1e-5, and the update takes two thirds of an iteration. Two passes at 128
     environments kept the rate at 1e-4 to 3e-4 and ran 2.6 times the samples a second, learning the
     near pushes as fast per sample (BENCHMARKS.md, issue 18, check Y)."""
+    critic_warmup: int = 0
+    """Iterations at the start in which only the critic learns, the actor held: for a run whose
+    actor starts from a policy (`init`), whose fresh critic's advantages would otherwise steer
+    PPO's first updates away from what that policy does (BENCHMARKS.md, issue 18, check Z)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -80,6 +84,8 @@ class TeacherConfig:
             raise ConfigError(f"schedule={self.schedule!r}: choose fixed or adaptive")
         if self.learning_epochs < 1:
             raise ConfigError(f"learning_epochs={self.learning_epochs}: choose at least 1")
+        if self.critic_warmup < 0:
+            raise ConfigError(f"critic_warmup={self.critic_warmup}: choose 0 or more iterations")
         if self.ramp < 0:
             raise ConfigError(f"ramp={self.ramp}: choose 0 (a step) or more iterations")
 
@@ -192,8 +198,11 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
     cfg = runner_config(config, goal_conditioned(meta["env"]))
     runner = OnPolicyRunner(env, copy.deepcopy(cfg), log_dir=str(out), device="cpu")
     curve, done = resumed(runner, out, resume)
-    if done == 0 and "initialised_from" in meta:
-        start_from(runner, cfg, Path(meta["initialised_from"]))
+    if "initialised_from" in meta:
+        if done == 0:
+            start_from(runner, cfg, Path(meta["initialised_from"]))
+        hold_normalisation(runner.alg.get_policy())
+    hold_actor(runner, done < config.critic_warmup)
     env.set_stage(*stage(done, config))
 
     def after_iteration(runner: OnPolicyRunner, it: int, losses: dict, stats: dict) -> None:
@@ -201,6 +210,7 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
         point = {"iteration": it, "episodes": len(episodes), "rest_speeds": env.rest_speeds, "action_scale": env.action_scale,
                  **episode_statistics(episodes)}
         env.set_stage(*stage(it + 1, config))
+        hold_actor(runner, it + 1 < config.critic_warmup)
         record(point, curve, progress, lambda: (write_curve(curve, out), export(runner, env, meta, it, out / POLICY)),
                it % config.save_interval == 0 or it == config.iterations - 1)
 
@@ -244,6 +254,21 @@ def start_from(runner: OnPolicyRunner, cfg: dict, path: Path) -> None:
         runner.alg.get_policy().load_state_dict(policy["actor_state_dict"])
     except RuntimeError as e:
         raise ConfigError(f"{path}: its actor does not fit this run's observations ({e})") from e
+
+
+def hold_normalisation(actor: torch.nn.Module) -> None:
+    """The actor's observation normalisation kept as it is: it is part of a policy a run starts
+    from. Left running, the statistics of PPO's own rollouts replaced those of a cloned actor's
+    demonstrations within 100 iterations, and that alone took the clone from 8 of 160 successes
+    to none (BENCHMARKS.md, issue 18, check Z)."""
+    actor.obs_normalizer.until = int(actor.obs_normalizer.count)
+
+
+def hold_actor(runner: OnPolicyRunner, held: bool) -> None:
+    """Whether the actor's weights stay as they are in this iteration's update (the critic's
+    warm-up); rsl_rl's adaptive rate does not move while the policy's KL is zero."""
+    for parameter in runner.alg.get_policy().parameters():
+        parameter.requires_grad_(not held)
 
 
 def resumed(runner: OnPolicyRunner, out: Path, resume: bool) -> tuple[list[dict], int]:
