@@ -44,6 +44,8 @@ def train(
                                      help="teacher: the iteration the action scale starts to shrink at (the action-scale stage)."),
     ramp: int = typer.Option(500, "--ramp", min=0,
                              help="teacher: iterations each curriculum takes; 0: a step (with both starts 0, the final stage from the first iteration)."),
+    entropy_coef: float = typer.Option(0.01, "--entropy-coef", min=0.0,
+                                       help="teacher: PPO's entropy bonus (the paper's 0; 0.01 keeps a fresh actor's std from collapsing)."),
     critic_warmup: int = typer.Option(0, "--critic-warmup", min=0,
                                       help="teacher: iterations at the start in which only the critic learns (for --init)."),
     init: Path = typer.Option(None, "--init", exists=True, dir_okay=False,
@@ -94,7 +96,7 @@ def train(
     if task == "teacher":
         _train_teacher(sets, out, {"envs": envs, "iterations": iterations, "learning_epochs": ppo_epochs, "seed": seed,
                                    "velocity_start": velocity_start, "action_start": action_start, "ramp": ramp,
-                                   "critic_warmup": critic_warmup},
+                                   "critic_warmup": critic_warmup, "entropy_coef": entropy_coef},
                        objects.split(",") if objects else None, resume, init,
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
                                                      "drop_region": drop_region, "episode_steps": episode_steps, "symmetric": symmetric,
