@@ -15,7 +15,9 @@ labels by mean squared error on its mean action with its std set to `--std`, and
 policy file, `DIR/teacher.pt`: `gomp eval --task teacher` measures it, `gomp train --init` starts
 PPO from it. With `--dagger K`, K rounds follow: the actor acts, the pusher labels the states it
 reaches (all of them), and the actor is fit again to all the labels so far (DAgger), so that it
-learns what to do where its own mistakes take it. `DIR/demonstrations.json` holds each
+learns what to do where its own mistakes take it. With this pusher it did not: its command at a
+state it did not lead to depends on the phase it is in, which the actor cannot see, and the
+actor's success fell from 4.7% to 0.9% in two rounds (check Z). `DIR/demonstrations.json` holds each
 collection's episodes (the pusher's, then the actor's after each fit: a measure of the clone
 as it goes) and each fit's losses.
 """

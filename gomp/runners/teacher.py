@@ -175,8 +175,8 @@ def train(sets: GraspSets, out: Path, config: TeacherConfig = TeacherConfig(), r
           init: Path | None = None, **env_config) -> list[dict]:
     """Train (or, with `resume`, continue) the teacher into folder `out`; returns the curve. With
     `init` (a policy file or checkpoint, `read_policy`) a fresh run's actor starts from that
-    policy's: its weights, observation normalisation and action std (fine-tuning, or PPO from a
-    behaviour-cloned actor); the critic starts fresh."""
+    policy's: its weights, observation normalisation (held, `hold_normalisation`) and action std
+    (fine-tuning, or PPO from a behaviour-cloned actor); the critic starts fresh."""
     config, objects, env_config = run_settings(out, config, objects, env_config, resume)
     objects = objects or [i for i in sets.split().side("training") if i in sets.object_ids]
     if not objects:
@@ -196,7 +196,7 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
     meta = run_record(sets, env, config, env_config) | initialisation(out, resume, init)
     atomic_write_text(out / "teacher.json", json.dumps(meta, indent=2) + "\n")
     cfg = runner_config(config, goal_conditioned(meta["env"]))
-    runner = OnPolicyRunner(env, copy.deepcopy(cfg), log_dir=str(out), device="cpu")
+    runner = OnPolicyRunner(env, copy.deepcopy(cfg), log_dir=str(out), device="cpu")  # it resolves obs_groups in place
     curve, done = resumed(runner, out, resume)
     if "initialised_from" in meta:
         if done == 0:
