@@ -13,7 +13,7 @@ actor reaches and how the pusher recovers from them, and the previous action in 
 no longer gives the label away. The actor (the teacher's network, `runner_config`) is fit to the
 labels by mean squared error on its mean action with its std set to `--std`, and written as a
 policy file, `DIR/teacher.pt`: `gomp eval --task teacher` measures it, `gomp train --init` starts
-PPO from it. With `--dagger K`, K rounds follow: the actor acts, the pusher labels the states it
+PPO from it, at the stage of the curricula `--env` gives (`rest_speeds`, `action_scale`). With `--dagger K`, K rounds follow: the actor acts, the pusher labels the states it
 reaches (all of them), and the actor is fit again to all the labels so far (DAgger), so that it
 learns what to do where its own mistakes take it. With this pusher it did not: its command at a
 state it did not lead to depends on the phase it is in, which the actor cannot see, and the
@@ -40,7 +40,7 @@ from scripted_push import Pusher  # noqa: E402
 
 from gomp.envs import GompEnv  # noqa: E402
 from gomp.modules.point_model import POINTS  # noqa: E402
-from gomp.runners.teacher import POLICY, TeacherConfig, policy_file, run_record, runner_config  # noqa: E402
+from gomp.runners.teacher import POLICY, TeacherConfig, goal_conditioned, policy_file, run_record, runner_config  # noqa: E402
 from gomp_data.shards import GraspSets  # noqa: E402
 
 
@@ -133,6 +133,8 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     sets, env_config, rng = GraspSets(args.graspsets), json.loads(args.env), np.random.default_rng(args.seed)
+    if goal_conditioned(env_config):
+        parser.error("--env: the clone is the graspability teacher's actor, which reads no target; drop the objective")
     env = GompEnv(sets, args.envs, objects=args.objects.split(",") if args.objects else None, seed=args.seed, **env_config)
     pusher = Pusher(env, 0.0, 6.0, args.seed)
     began = time.perf_counter()

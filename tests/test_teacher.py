@@ -124,6 +124,14 @@ def test_a_run_initialised_from_a_policy_starts_its_actor_there(sets, trained, t
     torch.save(other, tmp_path / "other.pt")
     with pytest.raises(ConfigError, match="is not this run's"):
         train(sets, tmp_path / "refused", config, init=tmp_path / "other.pt", **ENV)
+    record = (trained[0] / "teacher.json").read_text()
+    with pytest.raises(ConfigError, match="needs a folder of its own"):
+        train(sets, trained[0], config, init=trained[0] / "model_1.pt", **ENV)
+    assert (trained[0] / "teacher.json").read_text() == record  # its own run's record is left as it was
+    del other["obs_groups"]
+    torch.save(other, tmp_path / "broken.pt")
+    with pytest.raises(ConfigError, match="without obs_groups"):
+        train(sets, tmp_path / "broken", config, init=tmp_path / "broken.pt", **ENV)
 
 
 @pytest.mark.parametrize("checkpoint", ["teacher.pt", "model_1.pt"])

@@ -12,7 +12,6 @@ rsl_rl's printed statistics (`train.log`) go to DIR as well.
 from __future__ import annotations
 
 import contextlib
-import copy
 import json
 import pickle
 import re
@@ -181,28 +180,30 @@ def train(sets: GraspSets, out: Path, config: TeacherConfig = TeacherConfig(), r
     objects = objects or [i for i in sets.split().side("training") if i in sets.object_ids]
     if not objects:
         raise ConfigError(f"{sets.url}: no training object with references in its split")
+    start = initialisation(out, resume, init)
+    policy = starting_policy(out, resume, start, runner_config(config, goal_conditioned(env_config)))
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
     env = GompEnv(sets, config.envs, objects=objects, seed=config.seed, **env_config)
     try:
         with (out / "train.log").open("a") as log, contextlib.redirect_stdout(log):  # rsl_rl prints its statistics
-            return _learn(env, sets, out, config, resume, progress, env_config, init)
+            return _learn(env, sets, out, config, resume, progress, env_config, start, policy)
     finally:
         env.close()
 
 
 def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resume: bool,
-           progress: Callable[[int, dict], None] | None, env_config: dict, init: Path | None) -> list[dict]:
-    meta = run_record(sets, env, config, env_config) | initialisation(out, resume, init)
+           progress: Callable[[int, dict], None] | None, env_config: dict, start: dict, policy: dict | None) -> list[dict]:
+    meta = run_record(sets, env, config, env_config) | start
     atomic_write_text(out / "teacher.json", json.dumps(meta, indent=2) + "\n")
-    cfg = runner_config(config, goal_conditioned(meta["env"]))
-    runner = OnPolicyRunner(env, copy.deepcopy(cfg), log_dir=str(out), device="cpu")  # it resolves obs_groups in place
+    runner = OnPolicyRunner(env, runner_config(config, goal_conditioned(meta["env"])), log_dir=str(out), device="cpu")
     curve, done = resumed(runner, out, resume)
+    if policy is not None and done == 0:
+        start_from(runner, policy)
     if "initialised_from" in meta:
-        if done == 0:
-            start_from(runner, cfg, Path(meta["initialised_from"]))
         hold_normalisation(runner.alg.get_policy())
-    hold_actor(runner, done < config.critic_warmup)
+    learnt = [p for p in runner.alg.get_policy().parameters() if p.requires_grad]  # not a std fixed by its configuration
+    hold_actor(learnt, done < config.critic_warmup)
     env.set_stage(*stage(done, config))
 
     def after_iteration(runner: OnPolicyRunner, it: int, losses: dict, stats: dict) -> None:
@@ -210,7 +211,7 @@ def _learn(env: GompEnv, sets: GraspSets, out: Path, config: TeacherConfig, resu
         point = {"iteration": it, "episodes": len(episodes), "rest_speeds": env.rest_speeds, "action_scale": env.action_scale,
                  **episode_statistics(episodes)}
         env.set_stage(*stage(it + 1, config))
-        hold_actor(runner, it + 1 < config.critic_warmup)
+        hold_actor(learnt, it + 1 < config.critic_warmup)
         record(point, curve, progress, lambda: (write_curve(curve, out), export(runner, env, meta, it, out / POLICY)),
                it % config.save_interval == 0 or it == config.iterations - 1)
 
@@ -238,10 +239,18 @@ def initialisation(out: Path, resume: bool, init: Path | None) -> dict:
     return {"initialised_from": str(Path(init).resolve())} if init else {}
 
 
-def start_from(runner: OnPolicyRunner, cfg: dict, path: Path) -> None:
-    """The runner's actor (made from `cfg`, `runner_config`) set to the policy's at `path`
-    (`read_policy`); ConfigError when that actor reads other observations or is another network.
-    Its initial std may differ: the std is one of the weights loaded."""
+def starting_policy(out: Path, resume: bool, start: dict, cfg: dict) -> dict | None:
+    """The policy a run's actor starts from (`start`, `initialisation`), read and checked against
+    this run's actor (`cfg`, `runner_config`) before anything is built or written, since the
+    `teacher.json` a checkpoint is read with may be in `out`; None without one, or when the run
+    continues from its own checkpoint. ConfigError when that actor reads other observations or is
+    another network (its initial std may differ: the std is one of the weights loaded), or when
+    `out` holds another run's checkpoints."""
+    if not start or (resume and latest_checkpoint(out) is not None):
+        return None
+    path = Path(start["initialised_from"])
+    if latest_checkpoint(out) is not None:
+        raise ConfigError(f"{out}: holds a run's checkpoints; a run started from {path.name} needs a folder of its own")
     policy = read_policy(path)
 
     def network(actor_cfg: dict) -> dict:
@@ -250,10 +259,16 @@ def start_from(runner: OnPolicyRunner, cfg: dict, path: Path) -> None:
     if policy["obs_groups"]["actor"] != cfg["obs_groups"]["actor"] or network(policy["actor_cfg"]) != network(cfg["actor"]):
         raise ConfigError(f"{path}: its actor ({policy['actor_cfg']['class_name']} on {policy['obs_groups']['actor']}) "
                           f"is not this run's ({cfg['actor']['class_name']} on {cfg['obs_groups']['actor']})")
+    return policy | {"path": str(path)}
+
+
+def start_from(runner: OnPolicyRunner, policy: dict) -> None:
+    """The runner's actor set to `policy`'s (`starting_policy`); ConfigError when its weights do
+    not fit this run's observations."""
     try:
         runner.alg.get_policy().load_state_dict(policy["actor_state_dict"])
     except RuntimeError as e:
-        raise ConfigError(f"{path}: its actor does not fit this run's observations ({e})") from e
+        raise ConfigError(f"{policy['path']}: its actor does not fit this run's observations ({e})") from e
 
 
 def hold_normalisation(actor: torch.nn.Module) -> None:
@@ -264,10 +279,10 @@ def hold_normalisation(actor: torch.nn.Module) -> None:
     actor.obs_normalizer.until = int(actor.obs_normalizer.count)
 
 
-def hold_actor(runner: OnPolicyRunner, held: bool) -> None:
-    """Whether the actor's weights stay as they are in this iteration's update (the critic's
-    warm-up); rsl_rl's adaptive rate does not move while the policy's KL is zero."""
-    for parameter in runner.alg.get_policy().parameters():
+def hold_actor(learnt: list[torch.nn.Parameter], held: bool) -> None:
+    """Whether the actor's learnt weights stay as they are in this iteration's update (the
+    critic's warm-up); rsl_rl's adaptive rate does not move while the policy's KL is zero."""
+    for parameter in learnt:
         parameter.requires_grad_(not held)
 
 
@@ -348,6 +363,9 @@ def read_policy(path: Path) -> dict:
     try:
         data = torch.load(path, weights_only=False, map_location="cpu")
         if "actor_cfg" in data:
+            missing = {"obs_groups", "actor_state_dict"} - set(data)
+            if missing:
+                raise KeyError(f"a policy file without {', '.join(sorted(missing))}")
             return data
         meta = json.loads((Path(path).parent / "teacher.json").read_text())
         speeds, scale = stage(int(data["iter"]), TeacherConfig(**meta["config"]))
