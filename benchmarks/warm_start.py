@@ -61,15 +61,16 @@ def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.rand
         pusher.replan(i, state["T_obj"][i], obs["cloud"][i].double().numpy())
     for t in range(steps // env.num_envs):
         command = pusher.actions(state, obs["cloud"].double().numpy())
-        observed["policy"].append(obs["policy"])
-        observed["cloud"].append(obs["cloud"][:, :POINTS].clone())  # not a view that keeps the whole cloud
+        seen = {"policy": obs["policy"], "cloud": obs["cloud"][:, :POINTS].clone()}  # not a view that keeps the whole cloud
+        for group, value in seen.items():
+            observed[group].append(value)
         commanded.append(torch.from_numpy(command).float())
         if actor is not None:
             with torch.no_grad():
-                command_now = actor(TensorDict({k: v[-1] for k, v in observed.items()}, batch_size=[env.num_envs])).numpy()
+                acted = actor(TensorDict(seen, batch_size=[env.num_envs])).numpy()
         else:
-            command_now = command
-        executed = np.clip(command_now + noise * rng.standard_normal(command.shape), -1, 1)
+            acted = command
+        executed = np.clip(acted + noise * rng.standard_normal(command.shape), -1, 1)
         obs, _, done, _ = env.step(torch.from_numpy(executed).float())
         state = env.state()
         for e in env.episodes:
@@ -142,15 +143,16 @@ def main() -> None:
         obs, labels, episodes = collect(env, pusher, args.steps, args.noise, rng)
         rounds = [outcomes(episodes, "pusher") | {"demonstrations": len(labels)}]
         config = TeacherConfig(envs=args.envs, init_std=args.std, seed=args.seed)
-        actor_class, actor_cfg = resolve_class(runner_config(config)["actor"])
-        actor = actor_class(obs[:1], runner_config(config)["obs_groups"], "actor", 6, **actor_cfg)
+        cfg = runner_config(config)
+        actor_class, actor_cfg = resolve_class(cfg["actor"])
+        actor = actor_class(obs[:1], cfg["obs_groups"], "actor", 6, **actor_cfg)
         actor.update_normalization(obs)
         rounds[-1]["losses"] = fit(actor, obs, labels, args.epochs, args.batch, args.lr)
-        for k in range(args.dagger):
+        for fitted in range(args.dagger):
             more, more_labels, episodes = collect(env, pusher, args.dagger_steps, args.noise, rng, actor=actor)
             actor.update_normalization(more)
             obs, labels = torch.cat([obs, more]), torch.cat([labels, more_labels])
-            rounds.append(outcomes(episodes, f"actor after fit {k}") | {"demonstrations": len(labels)})
+            rounds.append(outcomes(episodes, f"actor after fit {fitted}") | {"demonstrations": len(labels)})
             rounds[-1]["losses"] = fit(actor, obs, labels, args.epochs, args.batch, args.lr)
             print(json.dumps({k: v for k, v in rounds[-1].items() if k != "objects"} | {"losses": rounds[-1]["losses"][-1]}))
         torch.save(policy_file({k: v.detach().clone() for k, v in actor.state_dict().items()},

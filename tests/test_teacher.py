@@ -101,8 +101,8 @@ def test_a_short_run_checkpoints_and_resumes(sets, trained):
 def test_a_run_initialised_from_a_policy_starts_its_actor_there(sets, trained, tmp_path):
     """The actor starts from the policy's weights (a fresh actor of another seed is far from
     them), held through the critic's warm-up, then moved a little by PPO; its observation
-    normalisation stays the policy's; the critic starts fresh. The record says where it began,
-    and a policy whose actor reads other observations is refused by name."""
+    normalisation stays the policy's. The record says where it began; a policy whose actor reads
+    other observations, a broken policy file and a folder holding another run are refused."""
     policy_path = trained[0] / "teacher.pt"
     policy = torch.load(policy_path, weights_only=False)["actor_state_dict"]
     config = TeacherConfig(envs=4, iterations=2, mini_batches=2, seed=1, save_interval=1, critic_warmup=1)
