@@ -2,7 +2,7 @@
 physics can do the push that PPO plateaus on (BENCHMARKS.md, issue 18, checks L–R).
 
     .venv/bin/python benchmarks/scripted_push.py --graspsets OUT [--objects a,b] [--envs 16] [--episodes 64] \
-        [--tilt-deg 30] [--env '{"starts": "perturbed", "perturbation": 0.3}'] [--json FILE]
+        [--tilt-deg 30] [--controller phased|feedback] [--env '{"starts": "perturbed", "perturbation": 0.3}'] [--json FILE]
 
 Per episode it reads the privileged state (the object's pose and its nearest reference, as the
 critic does). While the object's centre is more than `SHIFT_DONE` from that reference's, it
@@ -13,7 +13,9 @@ sideways (the torque's sign from the yaw still to go), and lifts the hand away o
 is within `--done-deg`, so that the object can come to rest; `--tilt-deg` leans the hand
 forward so that the fingertips lead. It does not learn: its success is what deliberate pushing
 reaches on the same starts with the same actions (6D relative commands at the environment's
-action scale) and the same success test.
+action scale) and the same success test. `--controller feedback` makes the same pushes with
+no memory (`Feedback`): each step's command is a function of that step's state, which an actor
+can copy (check Z2).
 """
 
 from __future__ import annotations
@@ -56,43 +58,49 @@ PATIENCE = 60
 get down beside the object, or an object that does not come to rest within the tolerance)."""
 
 
-def yaw_to_go(T_obj: np.ndarray, T_ref: np.ndarray) -> float:
+def yaw_to_go(T_obj: np.ndarray, T_ref: np.ndarray) -> np.ndarray:
     """The vertical component of the rotation vector from the object's orientation to the
-    reference's (rad): the turn about the vertical still to go, while the object has not tipped."""
-    return float(Rotation.from_matrix(T_ref[:3, :3] @ T_obj[:3, :3].T).as_rotvec()[2])
+    reference's (rad): the turn about the vertical still to go, while the object has not tipped.
+    Any leading axes are a batch, as in every helper here."""
+    return Rotation.from_matrix(T_ref[..., :3, :3] @ np.swapaxes(T_obj[..., :3, :3], -1, -2)).as_rotvec()[..., 2]
 
 
-def plan(cloud: np.ndarray, yaw: float, side: float) -> tuple[np.ndarray, np.ndarray, float]:
+def across(direction: np.ndarray) -> np.ndarray:
+    """A horizontal direction (xy) turned +90° about the vertical."""
+    return np.stack([-direction[..., 1], direction[..., 0]], axis=-1)
+
+
+def plan(cloud: np.ndarray, yaw, side) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where to start a push (the TCP's position beside the object), its horizontal direction,
     and the object's top height: the end of the long axis on `side` (±1), pushed so that the
     torque about the centre has the yaw's sign."""
-    xy = cloud[:, :2]
-    centre = xy.mean(0)
-    _, _, axes = np.linalg.svd(xy - centre, full_matrices=False)
-    u = axes[0] * side
-    v = np.array([-u[1], u[0]])  # u turned +90° about z
-    along, across = (xy - centre) @ u, (xy - centre) @ v
-    push = v * np.sign(yaw)  # (a·u) × (F·v) = a·F·z: a push along +v at the +u end turns the object positively
-    end = centre + LEVER * along.max() * u
-    start = end - push * (np.abs(across).max() + STANDOFF)
-    return np.array([*start, tcp_height(cloud)]), push, float(cloud[:, 2].max())
+    xy = cloud[..., :2]
+    offsets = xy - xy.mean(-2, keepdims=True)
+    _, _, axes = np.linalg.svd(offsets, full_matrices=False)
+    u = axes[..., 0, :] * np.asarray(side)[..., None]
+    v = across(u)
+    push = v * np.sign(yaw)[..., None]  # (a·u) × (F·v) = a·F·z: a push along +v at the +u end turns the object positively
+    end = xy.mean(-2) + LEVER * (offsets @ u[..., None])[..., 0].max(-1)[..., None] * u
+    start = end - push * (np.abs(offsets @ v[..., None])[..., 0].max(-1) + STANDOFF)[..., None]
+    return np.concatenate([start, tcp_height(cloud)[..., None]], -1), push, cloud[..., 2].max(-1)
 
 
-def plan_shift(cloud: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def plan_shift(cloud: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where to start a slide of the object towards `target` (a table point, xy) and its
     direction, as `plan` gives a turn's: the TCP behind the object's centre, on the line to the
     target, so that the push passes through the centre and turns it least."""
-    xy = cloud[:, :2]
-    centre = xy.mean(0)
-    push = (target - centre) / max(float(np.linalg.norm(target - centre)), 1e-9)
-    start = centre - push * (-((xy - centre) @ push).min() + STANDOFF)
-    return np.array([*start, tcp_height(cloud)]), push, float(cloud[:, 2].max())
+    xy = cloud[..., :2]
+    centre = xy.mean(-2)
+    push = (target - centre) / np.maximum(np.linalg.norm(target - centre, axis=-1), 1e-9)[..., None]
+    behind = -((xy - centre[..., None, :]) @ push[..., None])[..., 0].min(-1)
+    start = centre - push * (behind + STANDOFF)[..., None]
+    return np.concatenate([start, tcp_height(cloud)[..., None]], -1), push, cloud[..., 2].max(-1)
 
 
-def tcp_height(cloud: np.ndarray) -> float:
+def tcp_height(cloud: np.ndarray) -> np.ndarray:
     """The TCP's height for a push: the fingertips at half the object's height, within 8 mm to
     `TIP_HEIGHT` above the table."""
-    return float(np.clip(0.5 * cloud[:, 2].max(), 0.008, TIP_HEIGHT)) + TIP_BELOW_TCP
+    return np.clip(0.5 * cloud[..., 2].max(-1), 0.008, TIP_HEIGHT) + TIP_BELOW_TCP
 
 
 def hand_rotation(push: np.ndarray, tilt: float) -> Rotation:
@@ -100,11 +108,19 @@ def hand_rotation(push: np.ndarray, tilt: float) -> Rotation:
     `tilt` (rad) forward about the horizontal across it, so that the fingertips lead: pointing
     straight down, the palm juts 2.1 cm (y) and 7.5 cm (x) beyond the closed fingers, and meets
     a standing object's face first, 4.6 cm above the fingertips."""
-    d = np.array([*push, 0.0])
+    d = np.concatenate([push, np.zeros_like(push[..., :1])], -1)
     up = np.array([0.0, 0.0, 1.0])
     approach = -np.cos(tilt) * up + np.sin(tilt) * d
     y = np.cos(tilt) * d + np.sin(tilt) * up
-    return Rotation.from_matrix(np.stack([np.cross(y, approach), y, approach], axis=1))
+    return Rotation.from_matrix(np.stack([np.cross(y, approach), y, approach], axis=-1))
+
+
+def hand_turn(push: np.ndarray, tilt: float, now: Rotation) -> np.ndarray:
+    """The rotation vector from the hand's orientation `now` to its pushing one, the shorter of
+    the two: the hand is symmetric about its approach axis."""
+    turns = np.stack([(hand_rotation(push, tilt) * half * now.inv()).as_rotvec() for half in HALF_TURNS])
+    first = np.linalg.norm(turns[0], axis=-1) <= np.linalg.norm(turns[1], axis=-1)
+    return np.where(first[..., None], turns[0], turns[1])
 
 
 class Pusher:
@@ -126,7 +142,7 @@ class Pusher:
     def yaw(self, i: int, T_obj: np.ndarray) -> float:
         """The yaw still to go towards the reference nearest now (`field.anchor`; it may change
         during a push, which then ends at the sign's change)."""
-        return yaw_to_go(T_obj, self.env.field.refs[i, self.env.field.anchor[i]].numpy())
+        return float(yaw_to_go(T_obj, self.env.field.refs[i, self.env.field.anchor[i]].numpy()))
 
     def shift(self, i: int, T_obj: np.ndarray) -> np.ndarray:
         """The table offset (xy, m) from the object's centre to the nearest reference's."""
@@ -165,9 +181,7 @@ class Pusher:
         target, turn = tcp.copy(), np.zeros((len(tcp), 3))
         for i in range(len(tcp)):
             yaw = self.yaw(i, state["T_obj"][i])
-            now = held_rotation[i]
-            turns = [(hand_rotation(self.direction[i], self.tilt) * half * now.inv()).as_rotvec() for half in HALF_TURNS]
-            turn[i] = min(turns, key=np.linalg.norm)  # the hand is symmetric about its approach axis
+            turn[i] = hand_turn(self.direction[i], self.tilt, held_rotation[i])
             high = self.top[i] + CLEAR + TIP_BELOW_TCP
             if self.phase[i] == APPROACH:
                 aloft = tcp[i, 2] >= high - 0.01
@@ -196,7 +210,83 @@ class Pusher:
         return np.concatenate([np.clip((target - held) / scale[0], -1, 1), np.clip(turn / scale[1], -1, 1)], axis=1)
 
 
-def run(env: GompEnv, pusher: Pusher, episodes: int) -> list[dict]:
+IN_LINE = 0.015
+"""How far off a push's line the TCP may be, across it or at its start, and still push (m)."""
+AHEAD = 0.06
+"""How far past a push's start the TCP may be and still push (m): the palm is at the object's face."""
+CARRY_ON = (0.01, 0.045)
+"""A push under way goes on while the slide is more than 1 cm from the reference (a new one
+starts above `SHIFT_DONE`), and a turn while the slide stays within 4.5 cm: the phased
+pusher's hysteresis, read from where the hand is instead of remembered."""
+
+
+class Feedback:
+    """The pusher as a function of the state alone, so that an actor can copy it and DAgger can
+    label the states the actor reaches (check Z: the phased `Pusher`'s command depends on a phase
+    the actor does not see). Each step it plans both kinds of push for every environment at once
+    (the slide through the centre; the turn, at the end of the long axis nearer the hand) and
+    reads the phase from the hand: in line behind a push's start and low, it pushes; above the
+    start, it goes down; high, it goes across; low anywhere else, it goes up. There is no memory,
+    so no patience and no longest push: a push that goes wrong takes the hand off its line, and
+    the hand goes up and plans again."""
+
+    def __init__(self, env: GompEnv, tilt: float, done: float) -> None:
+        self.env, self.tilt, self.done = env, tilt, done
+
+    def replan(self, i: int, T_obj: np.ndarray, cloud: np.ndarray) -> None:
+        """Nothing to plan: every step plans afresh (the phased pusher's interface, for `run`)."""
+
+    def push(self, T_obj: np.ndarray, cloud: np.ndarray, tcp: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The push to make now in each environment: its start (the TCP's position), direction,
+        the object's top, and whether there is one: none where the object is within
+        `SHIFT_DONE` and `done` of its nearest reference."""
+        refs = self.env.field.refs[torch.arange(len(tcp)), self.env.field.anchor].numpy()
+        shift, yaw = refs[:, :2, 3] - T_obj[:, :2, 3], yaw_to_go(T_obj, refs)
+        far, turned = np.linalg.norm(shift, axis=1), np.abs(np.degrees(yaw)) < self.done
+        slide = plan_shift(cloud, cloud[..., :2].mean(1) + shift)
+        sides = [plan(cloud, yaw, side) for side in (-1.0, 1.0)]
+        nearer = np.linalg.norm(sides[1][0][:, :2] - tcp[:, :2], axis=1) < np.linalg.norm(sides[0][0][:, :2] - tcp[:, :2], axis=1)
+        in_turn = [in_line(tcp, *side[:2]) for side in sides]
+        side = np.where(in_turn[0], 0, np.where(in_turn[1], 1, nearer))
+        turn = tuple(np.where(side.reshape(-1, *[1] * (a.ndim - 1)) == 1, b, a) for a, b in zip(sides[0], sides[1]))
+        sliding = in_line(tcp, *slide[:2]) & (far > CARRY_ON[0])
+        turning = (in_turn[0] | in_turn[1]) & ~turned & (far < CARRY_ON[1])
+        sliding |= ~sliding & ~turning & (far > SHIFT_DONE)
+        pick = lambda a, b: np.where(sliding.reshape(-1, *[1] * (a.ndim - 1)), a, b)  # noqa: E731
+        return (*(pick(a, b) for a, b in zip(slide, turn)), sliding | ~turned)
+
+    def actions(self, state: dict, cloud: np.ndarray) -> np.ndarray:
+        """This step's commands (N, 6) in [−1, 1], as `Pusher.actions` gives them, from the state alone."""
+        tcp, scale = state["tcp"], self.env.action_scale
+        held, held_rotation = self.env.ik.position, self.env.ik.rotation
+        start, direction, top, pushing = self.push(state["T_obj"], cloud, tcp)
+        high = top + CLEAR + TIP_BELOW_TCP
+        aloft = tcp[:, 2] >= high - 0.01
+        turn = hand_turn(direction, self.tilt, held_rotation)
+        near = np.linalg.norm(tcp[:, :2] - start[:, :2], axis=1) < np.where(aloft, 0.01, 0.03)
+        on = in_line(tcp, start, direction)
+        down = ~on & near & (np.linalg.norm(turn, axis=1) <= 0.1)
+        up = ~on & ~down & ~aloft
+        target = np.where(aloft[:, None], np.concatenate([start[:, :2], high[:, None]], 1),  # across, turning
+                          np.concatenate([tcp[:, :2], high[:, None]], 1))  # up, not turning low beside the object
+        target = np.where(down[:, None], start, target)  # down beside the object, turned
+        target = np.where(on[:, None], np.concatenate([tcp[:, :2] + direction * PUSH_STEP, start[:, 2:]], 1), target)
+        turn[up] = 0.0
+        there = ~pushing  # out of the way, so that the object comes to rest
+        target[there] = np.concatenate([tcp[there, :2], high[there, None] + 0.05], 1)
+        turn[there] = 0.0
+        return np.concatenate([np.clip((target - held) / scale[0], -1, 1), np.clip(turn / scale[1], -1, 1)], axis=1)
+
+
+def in_line(tcp: np.ndarray, start: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Whether the TCP is where a push from `start` along `direction` goes on: at its height,
+    on its line, between its start and `AHEAD` beyond it."""
+    offset = tcp[..., :2] - start[..., :2]
+    along, sideways = (offset * direction).sum(-1), (offset * across(direction)).sum(-1)
+    return (np.abs(tcp[..., 2] - start[..., 2]) < 0.01) & (np.abs(sideways) < IN_LINE) & (-IN_LINE < along) & (along < AHEAD)
+
+
+def run(env: GompEnv, pusher: Pusher | Feedback, episodes: int) -> list[dict]:
     """Episodes of the pusher until `episodes` have ended."""
     state, cloud = env.state(), env.get_observations()["cloud"].double().numpy()
     for i in range(env.num_envs):
@@ -207,6 +297,11 @@ def run(env: GompEnv, pusher: Pusher, episodes: int) -> list[dict]:
         for i in np.flatnonzero(done.numpy()):
             pusher.replan(i, state["T_obj"][i], cloud[i])
     return list(env.episodes)[:episodes]
+
+
+def pusher(env: GompEnv, controller: str, tilt: float, done: float, seed: int) -> Pusher | Feedback:
+    """The pusher `controller` names: "phased" (`Pusher`) or "feedback" (`Feedback`)."""
+    return Pusher(env, tilt, done, seed) if controller == "phased" else Feedback(env, tilt, done)
 
 
 def main() -> None:
@@ -220,12 +315,14 @@ def main() -> None:
     parser.add_argument("--done-deg", type=float, default=6.0)
     parser.add_argument("--tilt-deg", type=float, default=0.0)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--controller", choices=("phased", "feedback"), default="phased",
+                        help="the state machine, or the pusher read from the state alone")
     parser.add_argument("--json")
     args = parser.parse_args()
     env = GompEnv(args.graspsets, args.envs, objects=args.objects.split(",") if args.objects else None, seed=args.seed,
                   **json.loads(args.env))
     try:
-        episodes = run(env, Pusher(env, np.radians(args.tilt_deg), args.done_deg, args.seed), args.episodes)
+        episodes = run(env, pusher(env, args.controller, np.radians(args.tilt_deg), args.done_deg, args.seed), args.episodes)
     finally:
         env.close()
     by_object: dict[str, list] = {}

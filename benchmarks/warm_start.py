@@ -2,9 +2,11 @@
 issue 18, check Z).
 
     .venv/bin/python benchmarks/warm_start.py --graspsets OUT --objects a,b --out DIR [--envs 32] [--steps 200000] \
-        [--dagger 0] [--dagger-steps 100000] [--noise 0.2] [--std 0.3] [--epochs 30] [--env '{"approach": "fixed", ...}']
+        [--dagger 0] [--dagger-steps 100000] [--noise 0.2] [--std 0.3] [--epochs 30] [--dagger-epochs 10] \
+        [--controller phased|feedback] [--env '{"approach": "fixed", ...}']
 
-The pusher (`scripted_push.Pusher`) reads the privileged state, the reference nearest the object;
+The pusher (`scripted_push.Pusher`, or with `--controller feedback` the memoryless
+`scripted_push.Feedback`) reads the privileged state, the reference nearest the object;
 the actor does not: it sees what PPO's actor sees (`policy`, `cloud`), so what it learns to copy
 it must infer from the object's pose and shape. The steps of the pusher's successful episodes are
 the demonstrations and its commands their labels. The commands executed carry Gaussian noise
@@ -15,9 +17,10 @@ labels by mean squared error on its mean action with its std set to `--std`, and
 policy file, `DIR/teacher.pt`: `gomp eval --task teacher` measures it, `gomp train --init` starts
 PPO from it, at the stage of the curricula `--env` gives (`rest_speeds`, `action_scale`). With `--dagger K`, K rounds follow: the actor acts, the pusher labels the states it
 reaches (all of them), and the actor is fit again to all the labels so far (DAgger), so that it
-learns what to do where its own mistakes take it. With this pusher it did not: its command at a
-state it did not lead to depends on the phase it is in, which the actor cannot see, and the
-actor's success fell from 4.7% to 0.9% in two rounds (check Z). `DIR/demonstrations.json` holds each
+learns what to do where its own mistakes take it. It did not, with either pusher: the actor's
+success fell from 4.7% to 0.9% in two rounds with the phased one, whose command depends on a
+phase the actor cannot see (check Z), and from 12.5% to 0.9% in one with the feedback one
+(check Z2). `DIR/demonstrations.json` holds each
 collection's episodes (the pusher's, then the actor's after each fit: a measure of the clone
 as it goes) and each fit's losses.
 """
@@ -36,7 +39,7 @@ from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scripted_push import Pusher  # noqa: E402
+from scripted_push import Feedback, Pusher, pusher  # noqa: E402
 
 from gomp.envs import GompEnv  # noqa: E402
 from gomp.modules.point_model import POINTS  # noqa: E402
@@ -44,7 +47,7 @@ from gomp.runners.teacher import POLICY, TeacherConfig, goal_conditioned, policy
 from gomp_data.shards import GraspSets  # noqa: E402
 
 
-def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.random.Generator,
+def collect(env: GompEnv, expert: Pusher | Feedback, steps: int, noise: float, rng: np.random.Generator,
             actor: torch.nn.Module | None = None) -> tuple[TensorDict, torch.Tensor, list[dict]]:
     """About `steps` env-steps with noisy execution: the actor's observations (`policy`, the
     cloud's first POINTS) labelled with the pusher's commands, and every episode that ended.
@@ -58,9 +61,9 @@ def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.rand
     episodes: list[dict] = []
     obs, state = env.get_observations(), env.state()
     for i in range(env.num_envs):
-        pusher.replan(i, state["T_obj"][i], obs["cloud"][i].double().numpy())
+        expert.replan(i, state["T_obj"][i], obs["cloud"][i].double().numpy())
     for t in range(steps // env.num_envs):
-        command = pusher.actions(state, obs["cloud"].double().numpy())
+        command = expert.actions(state, obs["cloud"].double().numpy())
         seen = {"policy": obs["policy"], "cloud": obs["cloud"][:, :POINTS].clone()}  # not a view that keeps the whole cloud
         for group, value in seen.items():
             observed[group].append(value)
@@ -81,7 +84,7 @@ def collect(env: GompEnv, pusher: Pusher, steps: int, noise: float, rng: np.rand
             episodes.append({k: e[k] for k in ("object_id", "start", "success", "unstable", "steps")})
         env.episodes.clear()
         for i in np.flatnonzero(done.numpy()):
-            pusher.replan(i, state["T_obj"][i], obs["cloud"][i].double().numpy())
+            expert.replan(i, state["T_obj"][i], obs["cloud"][i].double().numpy())
     steps_at, envs_at = (torch.tensor(c) for c in zip(*kept)) if kept else (torch.zeros(0, dtype=torch.long),) * 2
     demonstrations = TensorDict({k: torch.stack(v)[steps_at, envs_at] for k, v in observed.items()}, batch_size=[len(kept)])
     return demonstrations, torch.stack(commanded)[steps_at, envs_at], episodes
@@ -121,10 +124,14 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=32)
     parser.add_argument("--steps", type=int, default=200_000, help="env-steps of the pusher")
     parser.add_argument("--dagger", type=int, default=0, help="rounds of the actor acting, the pusher labelling")
+    parser.add_argument("--controller", choices=("phased", "feedback"), default="phased",
+                        help="the pusher copied: the state machine, or the pusher read from the state alone")
     parser.add_argument("--dagger-steps", type=int, default=100_000, help="env-steps of the actor a round")
     parser.add_argument("--noise", type=float, default=0.2, help="std of the noise on the executed commands")
     parser.add_argument("--std", type=float, default=0.3, help="the cloned policy's action std")
     parser.add_argument("--epochs", type=int, default=30, help="passes over the demonstrations at each fit")
+    parser.add_argument("--dagger-epochs", type=int, default=10,
+                        help="passes at each fit after a DAgger round (the actor goes on from its last fit)")
     parser.add_argument("--batch", type=int, default=512)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--env", default='{}', help="EnvConfig fields, JSON: those of the PPO run it starts")
@@ -137,10 +144,10 @@ def main() -> None:
     if goal_conditioned(env_config):
         parser.error("--env: the clone is the graspability teacher's actor, which reads no target; drop the objective")
     env = GompEnv(sets, args.envs, objects=args.objects.split(",") if args.objects else None, seed=args.seed, **env_config)
-    pusher = Pusher(env, 0.0, 6.0, args.seed)
+    expert = pusher(env, args.controller, 0.0, 6.0, args.seed)
     began = time.perf_counter()
     try:
-        obs, labels, episodes = collect(env, pusher, args.steps, args.noise, rng)
+        obs, labels, episodes = collect(env, expert, args.steps, args.noise, rng)
         rounds = [outcomes(episodes, "pusher") | {"demonstrations": len(labels)}]
         config = TeacherConfig(envs=args.envs, init_std=args.std, seed=args.seed)
         cfg = runner_config(config)
@@ -149,11 +156,11 @@ def main() -> None:
         actor.update_normalization(obs)
         rounds[-1]["losses"] = fit(actor, obs, labels, args.epochs, args.batch, args.lr)
         for fitted in range(args.dagger):
-            more, more_labels, episodes = collect(env, pusher, args.dagger_steps, args.noise, rng, actor=actor)
+            more, more_labels, episodes = collect(env, expert, args.dagger_steps, args.noise, rng, actor=actor)
             actor.update_normalization(more)
             obs, labels = torch.cat([obs, more]), torch.cat([labels, more_labels])
             rounds.append(outcomes(episodes, f"actor after fit {fitted}") | {"demonstrations": len(labels)})
-            rounds[-1]["losses"] = fit(actor, obs, labels, args.epochs, args.batch, args.lr)
+            rounds[-1]["losses"] = fit(actor, obs, labels, args.dagger_epochs, args.batch, args.lr)
             print(json.dumps({k: v for k, v in rounds[-1].items() if k != "objects"} | {"losses": rounds[-1]["losses"][-1]}))
         torch.save(policy_file({k: v.detach().clone() for k, v in actor.state_dict().items()},
                                run_record(sets, env, config, env_config), 0, env.rest_speeds, env.action_scale), out / POLICY)
