@@ -212,6 +212,10 @@ class Pusher:
 
 IN_LINE = 0.015
 """How far off a push's line the TCP may be, across it or at its start, and still push (m)."""
+FUNNEL = 0.05
+"""Over how much horizontal distance to a push's start the hand comes down from its travelling
+height to the push's (m): a height that is a smooth function of where the hand is, which a
+network fits better than a switch (check Z2)."""
 AHEAD = 0.06
 """How far past a push's start the TCP may be and still push (m): the palm is at the object's face."""
 CARRY_ON = (0.01, 0.045)
@@ -261,17 +265,15 @@ class Feedback:
         held, held_rotation = self.env.ik.position, self.env.ik.rotation
         start, direction, top, pushing = self.push(state["T_obj"], cloud, tcp)
         high = top + CLEAR + TIP_BELOW_TCP
-        aloft = tcp[:, 2] >= high - 0.01
-        turn = hand_turn(direction, self.tilt, held_rotation)
-        near = np.linalg.norm(tcp[:, :2] - start[:, :2], axis=1) < np.where(aloft, 0.01, 0.03)
+        # a funnel: the height aimed at falls from `high` to the push's as the hand closes on the start
+        closing = np.clip((np.linalg.norm(tcp[:, :2] - start[:, :2], axis=1) - IN_LINE) / FUNNEL, 0.0, 1.0)
+        height = start[:, 2] + closing * (high - start[:, 2])
+        # below the funnel the hand rises first, moving across only as it nears the funnel's height
+        across_share = np.clip((tcp[:, 2] - height + 2 * IN_LINE) / IN_LINE, 0.0, 1.0)[:, None]
+        target = np.concatenate([tcp[:, :2] + across_share * (start[:, :2] - tcp[:, :2]), height[:, None]], 1)
+        turn = across_share * hand_turn(direction, self.tilt, held_rotation)
         on = in_line(tcp, start, direction)
-        down = ~on & near & (np.linalg.norm(turn, axis=1) <= 0.1)
-        up = ~on & ~down & ~aloft
-        target = np.where(aloft[:, None], np.concatenate([start[:, :2], high[:, None]], 1),  # across, turning
-                          np.concatenate([tcp[:, :2], high[:, None]], 1))  # up, not turning low beside the object
-        target = np.where(down[:, None], start, target)  # down beside the object, turned
-        target = np.where(on[:, None], np.concatenate([tcp[:, :2] + direction * PUSH_STEP, start[:, 2:]], 1), target)
-        turn[up] = 0.0
+        target[on] = np.concatenate([tcp[on, :2] + direction[on] * PUSH_STEP, start[on, 2:]], 1)
         there = ~pushing  # out of the way, so that the object comes to rest
         target[there] = np.concatenate([tcp[there, :2], high[there, None] + 0.05], 1)
         turn[there] = 0.0
