@@ -252,12 +252,11 @@ class Feedback:
         nearer = np.linalg.norm(sides[1][0][:, :2] - tcp[:, :2], axis=1) < np.linalg.norm(sides[0][0][:, :2] - tcp[:, :2], axis=1)
         in_turn = [in_line(tcp, *side[:2]) for side in sides]
         side = np.where(in_turn[0], 0, np.where(in_turn[1], 1, nearer))
-        turn = tuple(np.where(side.reshape(-1, *[1] * (a.ndim - 1)) == 1, b, a) for a, b in zip(sides[0], sides[1]))
+        turn = tuple(choose(side == 1, b, a) for a, b in zip(*sides))
         sliding = in_line(tcp, *slide[:2]) & (far > CARRY_ON[0])
         turning = (in_turn[0] | in_turn[1]) & ~turned & (far < CARRY_ON[1])
         sliding |= ~sliding & ~turning & (far > SHIFT_DONE)
-        pick = lambda a, b: np.where(sliding.reshape(-1, *[1] * (a.ndim - 1)), a, b)  # noqa: E731
-        return (*(pick(a, b) for a, b in zip(slide, turn)), sliding | ~turned)
+        return (*(choose(sliding, a, b) for a, b in zip(slide, turn)), sliding | ~turned)
 
     def actions(self, state: dict, cloud: np.ndarray) -> np.ndarray:
         """This step's commands (N, 6) in [−1, 1], as `Pusher.actions` gives them, from the state alone."""
@@ -278,6 +277,11 @@ class Feedback:
         target[there] = np.concatenate([tcp[there, :2], high[there, None] + 0.05], 1)
         turn[there] = 0.0
         return np.concatenate([np.clip((target - held) / scale[0], -1, 1), np.clip(turn / scale[1], -1, 1)], axis=1)
+
+
+def choose(where: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per environment (the first axis), `a` where `where` holds, else `b`."""
+    return np.where(where.reshape(-1, *[1] * (a.ndim - 1)), a, b)
 
 
 def in_line(tcp: np.ndarray, start: np.ndarray, direction: np.ndarray) -> np.ndarray:
