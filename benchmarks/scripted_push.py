@@ -79,7 +79,7 @@ def plan(cloud: np.ndarray, yaw, side) -> tuple[np.ndarray, np.ndarray, np.ndarr
     _, _, axes = np.linalg.svd(offsets, full_matrices=False)
     u = axes[..., 0, :] * np.asarray(side)[..., None]
     v = across(u)
-    push = v * np.sign(yaw)[..., None]  # (a·u) × (F·v) = a·F·z: a push along +v at the +u end turns the object positively
+    push = v * np.where(np.asarray(yaw) < 0, -1.0, 1.0)[..., None]  # (a·u) × (F·v) = a·F·z: a push along +v at the +u end turns it positively
     end = xy.mean(-2) + LEVER * (offsets @ u[..., None])[..., 0].max(-1)[..., None] * u
     start = end - push * (np.abs(offsets @ v[..., None])[..., 0].max(-1) + STANDOFF)[..., None]
     return np.concatenate([start, tcp_height(cloud)[..., None]], -1), push, cloud[..., 2].max(-1)
@@ -95,6 +95,24 @@ def plan_shift(cloud: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.nd
     behind = -((xy - centre[..., None, :]) @ push[..., None])[..., 0].min(-1)
     start = centre - push * (behind + STANDOFF)[..., None]
     return np.concatenate([start, tcp_height(cloud)[..., None]], -1), push, cloud[..., 2].max(-1)
+
+
+def travel_height(top):
+    """The TCP's height while it travels above an object whose top is at `top` (m)."""
+    return top + CLEAR + TIP_BELOW_TCP
+
+
+def commands(target: np.ndarray, turn: np.ndarray, held: np.ndarray, scale) -> np.ndarray:
+    """Commands (N, 6) in [−1, 1] at the action scale `scale`: to the TCP positions `target` from
+    the IK's held ones, which may lead the hand (`ik.CARRY`), so that a lagging hand is not sent
+    further than asked, and the rotation vectors `turn`."""
+    return np.concatenate([np.clip((target - held) / scale[0], -1, 1), np.clip(turn / scale[1], -1, 1)], axis=1)
+
+
+def nearest_references(env: GompEnv) -> np.ndarray:
+    """Each environment's nearest reference now (`field.anchor`), (N, 4, 4): the privileged state
+    a pusher steers by."""
+    return env.field.refs[torch.arange(env.num_envs), env.field.anchor].numpy()
 
 
 def tcp_height(cloud: np.ndarray) -> np.ndarray:
@@ -142,11 +160,11 @@ class Pusher:
     def yaw(self, i: int, T_obj: np.ndarray) -> float:
         """The yaw still to go towards the reference nearest now (`field.anchor`; it may change
         during a push, which then ends at the sign's change)."""
-        return float(yaw_to_go(T_obj, self.env.field.refs[i, self.env.field.anchor[i]].numpy()))
+        return float(yaw_to_go(T_obj, nearest_references(self.env)[i]))
 
     def shift(self, i: int, T_obj: np.ndarray) -> np.ndarray:
         """The table offset (xy, m) from the object's centre to the nearest reference's."""
-        return self.env.field.refs[i, self.env.field.anchor[i], :2, 3].numpy() - T_obj[:2, 3]
+        return nearest_references(self.env)[i, :2, 3] - T_obj[:2, 3]
 
     def replan(self, i: int, T_obj: np.ndarray, cloud: np.ndarray) -> None:
         yaw, shift = self.yaw(i, T_obj), self.shift(i, T_obj)
@@ -182,7 +200,7 @@ class Pusher:
         for i in range(len(tcp)):
             yaw = self.yaw(i, state["T_obj"][i])
             turn[i] = hand_turn(self.direction[i], self.tilt, held_rotation[i])
-            high = self.top[i] + CLEAR + TIP_BELOW_TCP
+            high = travel_height(self.top[i])
             if self.phase[i] == APPROACH:
                 aloft = tcp[i, 2] >= high - 0.01
                 if np.linalg.norm(tcp[i, :2] - self.goal[i, :2]) > (0.01 if aloft else 0.03):  # up, across, down
@@ -207,7 +225,7 @@ class Pusher:
             self.steps[i] += 1
             if self.steps[i] > PATIENCE and self.phase[i] != PUSH:
                 self.replan(i, state["T_obj"][i], cloud[i])
-        return np.concatenate([np.clip((target - held) / scale[0], -1, 1), np.clip(turn / scale[1], -1, 1)], axis=1)
+        return commands(target, turn, held, scale)
 
 
 IN_LINE = 0.015
@@ -216,12 +234,16 @@ FUNNEL = 0.05
 """Over how much horizontal distance to a push's start the hand comes down from its travelling
 height to the push's (m): a height that is a smooth function of where the hand is, which a
 network fits better than a switch (check Z2)."""
+UNDER_FUNNEL = 0.015
+"""How far below the funnel the hand still moves across at full share (m); twice as far below,
+it only rises."""
 AHEAD = 0.06
 """How far past a push's start the TCP may be and still push (m): the palm is at the object's face."""
 CARRY_ON = (0.01, 0.045)
-"""A push under way goes on while the slide is more than 1 cm from the reference (a new one
-starts above `SHIFT_DONE`), and a turn while the slide stays within 4.5 cm: the phased
-pusher's hysteresis, read from where the hand is instead of remembered."""
+"""A push under way (the hand in line, `in_line`) goes on while the slide is more than 1 cm from
+the reference, though a new slide starts only above `SHIFT_DONE`, and a turn goes on while the
+slide stays within 4.5 cm: thresholds of this pusher's own, which keep it from switching between
+a slide and a turn at every step near `SHIFT_DONE`."""
 
 
 class Feedback:
@@ -229,10 +251,12 @@ class Feedback:
     label the states the actor reaches (check Z: the phased `Pusher`'s command depends on a phase
     the actor does not see). Each step it plans both kinds of push for every environment at once
     (the slide through the centre; the turn, at the end of the long axis nearer the hand) and
-    reads the phase from the hand: in line behind a push's start and low, it pushes; above the
-    start, it goes down; high, it goes across; low anywhere else, it goes up. There is no memory,
-    so no patience and no longest push: a push that goes wrong takes the hand off its line, and
-    the hand goes up and plans again."""
+    reads what to do from where the hand is: on a push's line, from 1.5 cm before its start to
+    6 cm past it, at its height, it pushes; anywhere else it aims at the start, down a funnel
+    whose height falls as the hand closes on it, rising first where the hand is below the funnel
+    (check Z2: a network fits this smooth command better than switches). There is no memory, so
+    no patience and no longest push: a push that goes wrong takes the hand off its line, and the
+    hand goes up and plans again."""
 
     def __init__(self, env: GompEnv, tilt: float, done: float) -> None:
         self.env, self.tilt, self.done = env, tilt, done
@@ -242,20 +266,21 @@ class Feedback:
 
     def push(self, T_obj: np.ndarray, cloud: np.ndarray, tcp: np.ndarray) -> tuple[np.ndarray, ...]:
         """The push to make now in each environment: its start (the TCP's position), direction,
-        the object's top, and whether there is one: none where the object is within
-        `SHIFT_DONE` and `done` of its nearest reference."""
-        refs = self.env.field.refs[torch.arange(len(tcp)), self.env.field.anchor].numpy()
+        the object's top, and whether there is one: none where the object is within `SHIFT_DONE`
+        (or 1 cm, a slide under way: `CARRY_ON`) and `done` of its nearest reference. Where both
+        ends' turns are in line (a small object), the first end's is taken."""
+        refs = nearest_references(self.env)
         shift, yaw = refs[:, :2, 3] - T_obj[:, :2, 3], yaw_to_go(T_obj, refs)
         far, turned = np.linalg.norm(shift, axis=1), np.abs(np.degrees(yaw)) < self.done
         slide = plan_shift(cloud, cloud[..., :2].mean(1) + shift)
-        sides = [plan(cloud, yaw, side) for side in (-1.0, 1.0)]
-        nearer = np.linalg.norm(sides[1][0][:, :2] - tcp[:, :2], axis=1) < np.linalg.norm(sides[0][0][:, :2] - tcp[:, :2], axis=1)
-        in_turn = [in_line(tcp, *side[:2]) for side in sides]
-        side = np.where(in_turn[0], 0, np.where(in_turn[1], 1, nearer))
-        turn = tuple(choose(side == 1, b, a) for a, b in zip(*sides))
+        ends = [plan(cloud, yaw, side) for side in (-1.0, 1.0)]
+        distances = [np.linalg.norm(end[0][:, :2] - tcp[:, :2], axis=1) for end in ends]
+        in_turn = [in_line(tcp, *end[:2]) for end in ends]
+        second = ~in_turn[0] & (in_turn[1] | (distances[1] < distances[0]))
+        turn = tuple(choose(second, b, a) for a, b in zip(*ends))
         sliding = in_line(tcp, *slide[:2]) & (far > CARRY_ON[0])
         turning = (in_turn[0] | in_turn[1]) & ~turned & (far < CARRY_ON[1])
-        sliding |= ~sliding & ~turning & (far > SHIFT_DONE)
+        sliding |= ~turning & (far > SHIFT_DONE)
         return (*(choose(sliding, a, b) for a, b in zip(slide, turn)), sliding | ~turned)
 
     def actions(self, state: dict, cloud: np.ndarray) -> np.ndarray:
@@ -263,12 +288,12 @@ class Feedback:
         tcp, scale = state["tcp"], self.env.action_scale
         held, held_rotation = self.env.ik.position, self.env.ik.rotation
         start, direction, top, pushing = self.push(state["T_obj"], cloud, tcp)
-        high = top + CLEAR + TIP_BELOW_TCP
+        high = travel_height(top)
         # a funnel: the height aimed at falls from `high` to the push's as the hand closes on the start
         closing = np.clip((np.linalg.norm(tcp[:, :2] - start[:, :2], axis=1) - IN_LINE) / FUNNEL, 0.0, 1.0)
         height = start[:, 2] + closing * (high - start[:, 2])
         # below the funnel the hand rises first, moving across only as it nears the funnel's height
-        across_share = np.clip((tcp[:, 2] - height + 2 * IN_LINE) / IN_LINE, 0.0, 1.0)[:, None]
+        across_share = np.clip((tcp[:, 2] - height + 2 * UNDER_FUNNEL) / UNDER_FUNNEL, 0.0, 1.0)[:, None]
         target = np.concatenate([tcp[:, :2] + across_share * (start[:, :2] - tcp[:, :2]), height[:, None]], 1)
         turn = across_share * hand_turn(direction, self.tilt, held_rotation)
         on = in_line(tcp, start, direction)
@@ -276,7 +301,7 @@ class Feedback:
         there = ~pushing  # out of the way, so that the object comes to rest
         target[there] = np.concatenate([tcp[there, :2], high[there, None] + 0.05], 1)
         turn[there] = 0.0
-        return np.concatenate([np.clip((target - held) / scale[0], -1, 1), np.clip(turn / scale[1], -1, 1)], axis=1)
+        return commands(target, turn, held, scale)
 
 
 def choose(where: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -305,7 +330,7 @@ def run(env: GompEnv, pusher: Pusher | Feedback, episodes: int) -> list[dict]:
     return list(env.episodes)[:episodes]
 
 
-def pusher(env: GompEnv, controller: str, tilt: float, done: float, seed: int) -> Pusher | Feedback:
+def make_pusher(env: GompEnv, controller: str, tilt: float, done: float, seed: int) -> Pusher | Feedback:
     """The pusher `controller` names: "phased" (`Pusher`) or "feedback" (`Feedback`)."""
     return Pusher(env, tilt, done, seed) if controller == "phased" else Feedback(env, tilt, done)
 
@@ -328,7 +353,7 @@ def main() -> None:
     env = GompEnv(args.graspsets, args.envs, objects=args.objects.split(",") if args.objects else None, seed=args.seed,
                   **json.loads(args.env))
     try:
-        episodes = run(env, pusher(env, args.controller, np.radians(args.tilt_deg), args.done_deg, args.seed), args.episodes)
+        episodes = run(env, make_pusher(env, args.controller, np.radians(args.tilt_deg), args.done_deg, args.seed), args.episodes)
     finally:
         env.close()
     by_object: dict[str, list] = {}

@@ -2,7 +2,7 @@
 issue 18, check Z).
 
     .venv/bin/python benchmarks/warm_start.py --graspsets OUT --objects a,b --out DIR [--envs 32] [--steps 200000] \
-        [--dagger 0] [--dagger-steps 100000] [--noise 0.2] [--std 0.3] [--epochs 30] [--dagger-epochs 10] \
+        [--dagger 0] [--dagger-steps 100000] [--noise 0.2] [--std 0.3] [--epochs 30] [--dagger-epochs N] \
         [--controller phased|feedback] [--env '{"approach": "fixed", ...}']
 
 The pusher (`scripted_push.Pusher`, or with `--controller feedback` the memoryless
@@ -19,8 +19,8 @@ PPO from it, at the stage of the curricula `--env` gives (`rest_speeds`, `action
 reaches (all of them), and the actor is fit again to all the labels so far (DAgger), so that it
 learns what to do where its own mistakes take it. It did not, with either pusher: the actor's
 success fell from 4.7% to 0.9% in two rounds with the phased one, whose command depends on a
-phase the actor cannot see (check Z), and from 12.5% to 0.9% in one with the feedback one
-(check Z2). `DIR/demonstrations.json` holds each
+phase the actor cannot see (check Z), and from 12.5% to 0.9% in one with the feedback one's
+first version, with switches (check Z2). `DIR/demonstrations.json` holds each
 collection's episodes (the pusher's, then the actor's after each fit: a measure of the clone
 as it goes) and each fit's losses.
 """
@@ -39,7 +39,7 @@ from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scripted_push import Feedback, Pusher, pusher  # noqa: E402
+from scripted_push import Feedback, Pusher, make_pusher  # noqa: E402
 
 from gomp.envs import GompEnv  # noqa: E402
 from gomp.modules.point_model import POINTS  # noqa: E402
@@ -130,8 +130,8 @@ def main() -> None:
     parser.add_argument("--noise", type=float, default=0.2, help="std of the noise on the executed commands")
     parser.add_argument("--std", type=float, default=0.3, help="the cloned policy's action std")
     parser.add_argument("--epochs", type=int, default=30, help="passes over the demonstrations at each fit")
-    parser.add_argument("--dagger-epochs", type=int, default=10,
-                        help="passes at each fit after a DAgger round (the actor goes on from its last fit)")
+    parser.add_argument("--dagger-epochs", type=int,
+                        help="passes at each fit after a DAgger round (the actor goes on from its last fit); default --epochs")
     parser.add_argument("--batch", type=int, default=512)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--env", default='{}', help="EnvConfig fields, JSON: those of the PPO run it starts")
@@ -144,7 +144,7 @@ def main() -> None:
     if goal_conditioned(env_config):
         parser.error("--env: the clone is the graspability teacher's actor, which reads no target; drop the objective")
     env = GompEnv(sets, args.envs, objects=args.objects.split(",") if args.objects else None, seed=args.seed, **env_config)
-    expert = pusher(env, args.controller, 0.0, 6.0, args.seed)
+    expert = make_pusher(env, args.controller, 0.0, 6.0, args.seed)
     began = time.perf_counter()
     try:
         obs, labels, episodes = collect(env, expert, args.steps, args.noise, rng)
@@ -160,7 +160,7 @@ def main() -> None:
             actor.update_normalization(more)
             obs, labels = torch.cat([obs, more]), torch.cat([labels, more_labels])
             rounds.append(outcomes(episodes, f"actor after fit {fitted}") | {"demonstrations": len(labels)})
-            rounds[-1]["losses"] = fit(actor, obs, labels, args.dagger_epochs, args.batch, args.lr)
+            rounds[-1]["losses"] = fit(actor, obs, labels, args.dagger_epochs or args.epochs, args.batch, args.lr)
             print(json.dumps({k: v for k, v in rounds[-1].items() if k != "objects"} | {"losses": rounds[-1]["losses"][-1]}))
         torch.save(policy_file({k: v.detach().clone() for k, v in actor.state_dict().items()},
                                run_record(sets, env, config, env_config), 0, env.rest_speeds, env.action_scale), out / POLICY)
