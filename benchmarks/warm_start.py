@@ -19,8 +19,8 @@ PPO from it, at the stage of the curricula `--env` gives (`rest_speeds`, `action
 reaches (all of them), and the actor is fit again to all the labels so far (DAgger), so that it
 learns what to do where its own mistakes take it. It did not, with either pusher: the actor's
 success fell from 4.7% to 0.9% in two rounds with the phased one, whose command depends on a
-phase the actor cannot see (check Z), and from 12.5% to 0.9% in one with the feedback one's
-first version, with switches (check Z2). `DIR/demonstrations.json` holds each
+phase the actor cannot see (check Z), and from 12.5% to 0.9% and from 21.6% to 7.3% in one
+round with the two versions of the memoryless one (check Z2). `DIR/demonstrations.json` holds each
 collection's episodes (the pusher's, then the actor's after each fit: a measure of the clone
 as it goes) and each fit's losses.
 """
