@@ -330,6 +330,10 @@ def run(env: GompEnv, pusher: Pusher | Feedback, episodes: int) -> list[dict]:
     return list(env.episodes)[:episodes]
 
 
+CONTROLLERS = ("phased", "feedback")
+"""The pushers by name: the state machine (`Pusher`), the pusher read from the state alone (`Feedback`)."""
+
+
 def make_pusher(env: GompEnv, controller: str, tilt: float, done: float, seed: int) -> Pusher | Feedback:
     """The pusher `controller` names: "phased" (`Pusher`) or "feedback" (`Feedback`)."""
     return Pusher(env, tilt, done, seed) if controller == "phased" else Feedback(env, tilt, done)
@@ -346,7 +350,7 @@ def main() -> None:
     parser.add_argument("--done-deg", type=float, default=6.0)
     parser.add_argument("--tilt-deg", type=float, default=0.0)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--controller", choices=("phased", "feedback"), default="phased",
+    parser.add_argument("--controller", choices=CONTROLLERS, default="phased",
                         help="the state machine, or the pusher read from the state alone")
     parser.add_argument("--json")
     args = parser.parse_args()

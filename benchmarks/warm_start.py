@@ -39,7 +39,7 @@ from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scripted_push import Feedback, Pusher, make_pusher  # noqa: E402
+from scripted_push import CONTROLLERS, Feedback, Pusher, make_pusher  # noqa: E402
 
 from gomp.envs import GompEnv  # noqa: E402
 from gomp.modules.point_model import POINTS  # noqa: E402
@@ -124,7 +124,7 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=32)
     parser.add_argument("--steps", type=int, default=200_000, help="env-steps of the pusher")
     parser.add_argument("--dagger", type=int, default=0, help="rounds of the actor acting, the pusher labelling")
-    parser.add_argument("--controller", choices=("phased", "feedback"), default="phased",
+    parser.add_argument("--controller", choices=CONTROLLERS, default="phased",
                         help="the pusher copied: the state machine, or the pusher read from the state alone")
     parser.add_argument("--dagger-steps", type=int, default=100_000, help="env-steps of the actor a round")
     parser.add_argument("--noise", type=float, default=0.2, help="std of the noise on the executed commands")
