@@ -317,17 +317,20 @@ def in_line(tcp: np.ndarray, start: np.ndarray, direction: np.ndarray) -> np.nda
     return (np.abs(tcp[..., 2] - start[..., 2]) < 0.01) & (np.abs(sideways) < IN_LINE) & (-IN_LINE < along) & (along < AHEAD)
 
 
-def run(env: GompEnv, pusher: Pusher | Feedback, episodes: int) -> list[dict]:
-    """Episodes of the pusher until `episodes` have ended."""
+def run(env: GompEnv, pusher: Pusher | Feedback, episodes: int) -> tuple[list[dict], float]:
+    """Episodes of the pusher until `episodes` have ended, and the share of env-steps in which a
+    joint moved faster than Franka allows (servo chatter, `EnvConfig.timestep`)."""
     state, cloud = env.state(), env.get_observations()["cloud"].double().numpy()
     for i in range(env.num_envs):
         pusher.replan(i, state["T_obj"][i], cloud[i])
+    overspeed = []
     while len(env.episodes) < episodes:
-        observations, _, done, _ = env.step(torch.from_numpy(pusher.actions(state, cloud)).float())
+        observations, _, done, extras = env.step(torch.from_numpy(pusher.actions(state, cloud)).float())
+        overspeed.append(float(extras["log"]["/step/overspeed"]))
         state, cloud = env.state(), observations["cloud"].double().numpy()
         for i in np.flatnonzero(done.numpy()):
             pusher.replan(i, state["T_obj"][i], cloud[i])
-    return list(env.episodes)[:episodes]
+    return list(env.episodes)[:episodes], float(np.mean(overspeed))
 
 
 CONTROLLERS = ("phased", "feedback")
@@ -357,7 +360,8 @@ def main() -> None:
     env = GompEnv(args.graspsets, args.envs, objects=args.objects.split(",") if args.objects else None, seed=args.seed,
                   **json.loads(args.env))
     try:
-        episodes = run(env, make_pusher(env, args.controller, np.radians(args.tilt_deg), args.done_deg, args.seed), args.episodes)
+        episodes, overspeed = run(env, make_pusher(env, args.controller, np.radians(args.tilt_deg), args.done_deg, args.seed),
+                                  args.episodes)
     finally:
         env.close()
     by_object: dict[str, list] = {}
@@ -366,7 +370,8 @@ def main() -> None:
     summary = {"episodes": len(episodes), "success_rate": float(np.mean([e["success"] for e in episodes])),
                "object_mean_success_rate": float(np.mean([np.mean([e["success"] for e in v]) for v in by_object.values()])),
                "tipped": float(np.mean([e["turned_deg"] >= TURNED for e in episodes])),
-               "mean_steps": float(np.mean([e["steps"] for e in episodes])),
+               "mean_steps": float(np.mean([e["steps"] for e in episodes])), "timestep": env.cfg.timestep,
+               "overspeed": overspeed,
                "objects": {k: {"episodes": len(v), "success_rate": float(np.mean([e["success"] for e in v])),
                                "tipped": float(np.mean([e["turned_deg"] >= TURNED for e in v]))}
                            for k, v in sorted(by_object.items())}}

@@ -10,6 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gomp.envs import robot
+from gomp.envs.gomp_env import EnvConfig
 from gomp.envs.ik import CARRY, DiffIK
 from gomp_data import gripper
 from gomp_data.errors import ConfigError
@@ -28,13 +29,17 @@ def flange_pose(q: np.ndarray) -> np.ndarray:
     return pose
 
 
-@pytest.fixture(scope="module")
-def arm():
+def arm_at_timestep(timestep: float) -> mujoco.MjModel:
     spec = mujoco.MjSpec()
-    spec.option.timestep = 0.002
+    spec.option.timestep = timestep
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1])
     robot.add_panda(spec)
     return spec.compile()
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return arm_at_timestep(0.002)
 
 
 def at(model: mujoco.MjModel, q: np.ndarray) -> mujoco.MjData:
@@ -80,6 +85,30 @@ def test_the_servos_hold_the_ready_pose_under_gravity(arm):
         mujoco.mj_step(arm, data)
     assert np.linalg.norm(tcp(data)[0] - start) < 1e-4
     assert np.abs(data.qpos[:7] - robot.READY_Q).max() < 1e-3
+
+
+def speed_after_a_counter_turn(timestep: float) -> float:
+    """The arm's fastest joint after 1 s with its targets held, having started with the shoulder
+    straight (joint 2 at 0: joints 1 and 3 turn about one axis) and those two joints turning
+    against each other at 1 rad/s, as a hand commanded where it cannot go sets them."""
+    model = arm_at_timestep(timestep)
+    q = np.array([0.3, 0.0, -0.3, -2.98, 0.0, 3.0, -0.4])  # the hand low near the base
+    data = at(model, q)
+    data.qvel[:7] = [1.0, 0, -1.0, 0, 0, 0, 0]
+    mujoco.mj_step(model, data, nstep=round(1 / timestep))
+    speeds = []
+    for _ in range(4):  # the chatter flips sign every step: the largest over a few
+        mujoco.mj_step(model, data)
+        speeds.append(np.abs(data.qvel[:7]).max())
+    return float(max(speeds))
+
+
+def test_the_servos_settle_at_the_environments_timestep_where_they_chatter_at_the_papers():
+    """At the paper's 1/80 s the two joints' saturated torques flip sign every step and keep
+    them past Franka's speed limits (measured: 5.5 rad/s); at the environment's step they come
+    to rest (`EnvConfig.timestep`)."""
+    assert speed_after_a_counter_turn(1 / 80) > robot.QDOT_MAX[0]
+    assert speed_after_a_counter_turn(EnvConfig.timestep) < 0.01
 
 
 def run(model, data, ik, dpos, drot, periods: int) -> list[np.ndarray]:

@@ -34,7 +34,7 @@ from rsl_rl.env import VecEnv
 
 from gomp.envs.ik import DiffIK
 from gomp.envs.initial import InitialParams, cached, near_a_reference, outside, within_rise
-from gomp.envs.robot import JOINTS, READY_Q, TCP_SITE
+from gomp.envs.robot import JOINTS, QDOT_MAX, READY_Q, TCP_SITE
 from gomp.envs.scene import ArmScene, Physics
 from gomp.field import (LAMBDA, SUCCESS_BONUS, TAU, W_MANIP, W_REACH, GraspabilityField, is_success, reaching_reward,
                         total_reward)
@@ -69,11 +69,16 @@ HOME_ROTATION = Rotation.from_euler("x", np.pi)
 
 @dataclass(frozen=True)
 class EnvConfig:
-    timestep: float = 1 / 80
-    """Physics step (s): the paper's 1/80 s × 8 per control period. Under random actions MuJoCo
-    ran 4,800 env-steps without a reset at 1/80 s as at 1/100–1/400 s; the hand pressing an
-    object into the table sinks it up to 20 mm at 1/80 s, 5 mm at 1/200 s, which costs 1.3× per
-    step (`benchmarks/arm_physics.py`, BENCHMARKS.md issue 18)."""
+    timestep: float = 1 / 160
+    """Physics step (s): 16 per control period, half the paper's 1/80 s. At 1/80 s the servos of
+    joints 1 and 3 chatter whenever the shoulder is near straight (joint 2 near 0, the two axes
+    in line, as with the hand low near the base): once the pair counter-rotates by 1 rad/s, their
+    torques saturate and flip sign every step, at about 4 rad/s, past Franka's speed limits, and
+    the hand stops following its commands. The hand-coded pusher's arm chattered in 67% of its
+    env-steps at 1/80 s and 0.3% at 1/160 s, and its success rose from 26% to 62%
+    (`tests/test_arm.py`, `benchmarks/arm_chatter.py`; BENCHMARKS.md issue 18, check C). Under
+    random actions MuJoCo ran 4,800 env-steps without a reset at 1/80 s as at 1/100–1/400 s
+    (`benchmarks/arm_physics.py`)."""
     control_period: float = 0.1
     hand_box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     """(low, high) corners (m, world) the hand's commanded position is kept within, as a real
@@ -297,7 +302,8 @@ class GompEnv(VecEnv):
         self.episode_length_buf += 1
         timeout = self.episode_length_buf.cpu() >= self.max_episode_length
         done = success | off | timeout | unstable
-        log = {"/step/dbar": manip.normalized.mean(), "/step/reach_m": reach_now.mean()}
+        log = {"/step/dbar": manip.normalized.mean(), "/step/reach_m": reach_now.mean(),
+               "/step/overspeed": torch.from_numpy(overspeed(state["qvel"])).float().mean()}
         if done.any():
             log |= {"/episode/success": success[done].float().mean(), "/episode/off_table": off[done].float().mean(),
                     "/episode/unstable": unstable[done].float().mean()}
@@ -471,6 +477,12 @@ class _Object:
         grasps[:, :3, 3] *= scale
         group[:, :3, 3] *= scale
         return symmetric_references(refs, grasps, group)
+
+
+def overspeed(qvel: np.ndarray) -> np.ndarray:
+    """Per arm (the joints' speeds, (N, 7)), whether a joint moves faster than Franka allows: the
+    sign of servo chatter (`EnvConfig.timestep`), which the training log reports per step."""
+    return (np.abs(qvel) > QDOT_MAX).any(-1)
 
 
 def home_configuration(model: mujoco.MjModel) -> np.ndarray:

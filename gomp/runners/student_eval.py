@@ -30,7 +30,7 @@ from gomp.envs import GompEnv
 from gomp.field import EPSILON, WINDOW, StoppingRule, is_success
 from gomp.modules.grasp_refinement import GraspRefiner, RefineConfig
 from gomp.modules.graspability import grasp_poses
-from gomp.runners.teacher import REST_SPEEDS
+from gomp.runners.teacher import REST_SPEEDS, recorded_env
 from gomp.runners.teacher_eval import EvalConfig, episode_settings, quotas
 from gomp.runners.teacher_eval import evaluate as teacher_evaluate
 from gomp_data.errors import ConfigError
@@ -61,7 +61,7 @@ def read_student(path: Path) -> dict:
         raise ConfigError(f"{path}: not a student file ({e})") from e
     if not isinstance(data, dict) or not {"student_state_dict", "student_cfg"} <= set(data):
         raise ConfigError(f"{path}: not a student file (DIR/student.pt of gomp train --task student)")
-    return data
+    return data | {"env": recorded_env(data)}
 
 
 def cameras(student: dict) -> dict:

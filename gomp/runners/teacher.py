@@ -136,11 +136,23 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     if not (resume and path.exists()):
         return config, objects, env_config
     meta = json.loads(path.read_text())
-    own = {"symmetric": EnvConfig.symmetric, "approach": EnvConfig.approach} | meta.get("env", {})  # a record from before these trained without
+    own = {"symmetric": EnvConfig.symmetric, "approach": EnvConfig.approach} | recorded_env(meta)  # a record from before these trained without
     return saved_config(meta, config), meta["training_objects"], env_config | own | training_starts(meta)
 
 
-ENV_RECORDED = ("robot", "robot_site", "symmetric", "approach", "objective", "references", "tau", "lam", "hand_box")
+TIMESTEP_UNRECORDED = 1 / 80
+"""The physics step of a run whose record does not say: the default until check C (BENCHMARKS.md,
+issue 18) changed it, and records began to hold it."""
+
+
+def recorded_env(meta: dict) -> dict:
+    """A record's environment settings (`teacher.json`, a policy or student file), with the
+    physics step it trained at where the record is older than the step's recording."""
+    return {"timestep": TIMESTEP_UNRECORDED} | meta.get("env", {})
+
+
+ENV_RECORDED = ("robot", "robot_site", "symmetric", "approach", "objective", "references", "tau", "lam", "hand_box",
+                "timestep")
 """The environment settings a policy is evaluated and distilled with as it trained (`teacher.json`'s `env`)."""
 TRAINING_STARTS = ("starts", "perturbation", "max_rise", "drop_region", "episode_steps")
 """The environment settings that shape a training run's episodes, recorded in `teacher.json`
@@ -224,7 +236,7 @@ def run_record(sets: GraspSets, env: GompEnv, config: TeacherConfig, env_config:
     """What `teacher.json` and a policy file record of a run: its configuration, environment
     settings, training starts and objects, the build's split and shards."""
     return {"task": "teacher", "graspsets": sets.url, "config": asdict(config),
-            "env": {k: env_config[k] for k in ENV_RECORDED if k in env_config},
+            "env": {k: env_config[k] for k in ENV_RECORDED if k in env_config} | {"timestep": env.cfg.timestep},
             **training_starts(env_config), "split": sets.split().to_dict(),
             "training_objects": [o.object_id for o in env.objects], "left_out": env.left_out,
             "shards": {s["path"]: s["sha256"] for s in sets.shards}}
@@ -366,10 +378,11 @@ def read_policy(path: Path) -> dict:
             missing = {"obs_groups", "actor_state_dict"} - set(data)
             if missing:
                 raise KeyError(f"a policy file without {', '.join(sorted(missing))}")
-            return data
-        meta = json.loads((Path(path).parent / "teacher.json").read_text())
-        speeds, scale = stage(int(data["iter"]), TeacherConfig(**meta["config"]))
-        return policy_file(data["actor_state_dict"], meta, int(data["iter"]), speeds, scale)
+        else:
+            meta = json.loads((Path(path).parent / "teacher.json").read_text())
+            speeds, scale = stage(int(data["iter"]), TeacherConfig(**meta["config"]))
+            data = policy_file(data["actor_state_dict"], meta, int(data["iter"]), speeds, scale)
+        return data | {"env": recorded_env(data)}
     except (OSError, EOFError, RuntimeError, KeyError, TypeError, ValueError, pickle.UnpicklingError) as e:
         raise ConfigError(f"{path}: not a teacher policy or checkpoint ({e})") from e
 
