@@ -77,7 +77,7 @@ class EnvConfig:
     the hand stops following its commands. The hand-coded pusher's arm chattered in 67% of its
     env-steps at 1/80 s and 0.3% at 1/160 s, and its success rose from 26% to 62%
     (`tests/test_arm.py`; `benchmarks/scripted_push.py`'s `overspeed`; BENCHMARKS.md issue 18,
-    check C). Under random actions MuJoCo ran 4,800 env-steps without a reset at 1/80 s as at
+    check Z3). Under random actions MuJoCo ran 4,800 env-steps without a reset at 1/80 s as at
     1/100–1/400 s (`benchmarks/arm_physics.py`)."""
     control_period: float = 0.1
     hand_box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None

@@ -141,7 +141,7 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
 
 
 TIMESTEP_UNRECORDED = 1 / 80
-"""The physics step of a run whose record does not say: the default until check C (BENCHMARKS.md,
+"""The physics step of a run whose record does not say: the default until check Z3 (BENCHMARKS.md,
 issue 18) changed it, and records began to hold it."""
 
 
