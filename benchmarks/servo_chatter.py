@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from scripted_push import make_pusher  # noqa: E402
 
 from gomp.envs import GompEnv  # noqa: E402
-from gomp.envs.gomp_env import overspeed  # noqa: E402
+from gomp.envs.gomp_env import PAPER_TIMESTEP, overspeed  # noqa: E402
 
 CHANGES = ("none (1/80 s)", "1/100 s", "1/120 s", "1/160 s", "1/320 s", "armature 0.3", "servo damping on the joints",
            "no torque limits")
@@ -67,7 +67,7 @@ def main() -> None:
     parser.add_argument("--json")
     args = parser.parse_args()
     env = GompEnv(args.graspsets, args.envs, objects=args.objects.split(","), seed=1, approach="fixed", max_rise=0.005,
-                  symmetric=True, rest_speeds=(0.01, 0.1), action_scale=(0.02, 0.03), timestep=1 / 80)
+                  symmetric=True, rest_speeds=(0.01, 0.1), action_scale=(0.02, 0.03), timestep=PAPER_TIMESTEP)
     try:
         pusher = make_pusher(env, "feedback", 0.0, 6.0, 1)
         state, cloud = env.state(), env.get_observations()["cloud"].double().numpy()

@@ -83,6 +83,10 @@ def train(
     tau: float = typer.Option(None, "--tau", min=0.0,
                               help="teacher: the soft minimum's temperature (m); 0: the hard minimum; default gomp.field's 0.01."),
     lam: float = typer.Option(None, "--lam", min=0.0, help="teacher: the anchor term's weight; 0: no anchor; default gomp.field's 0.5."),
+    timestep: float = typer.Option(None, "--timestep", min=1e-4, max=0.05,
+                                   help="teacher: the physics step (s); default the environment's 1/160, half the paper's "
+                                        "1/80, at which the shoulder's servos chatter (BENCHMARKS.md issue 18, check Z3); "
+                                        "0.0125 reproduces the runs before it."),
     teacher: Path = typer.Option(None, "--teacher", exists=True, dir_okay=False,
                                  help="student: the teacher to distil (DIR/teacher.pt of gomp train --task teacher)."),
     arm_occlusion: bool = typer.Option(None, "--arm-occlusion/--no-arm-occlusion",
@@ -101,7 +105,7 @@ def train(
                        _robot(robot, robot_site) | {"starts": starts, "perturbation": perturbation, "max_rise": max_rise,
                                                      "drop_region": drop_region, "episode_steps": episode_steps, "symmetric": symmetric,
                                                      "approach": approach, "objective": objective, "references": references}
-                       | {k: v for k, v in (("tau", tau), ("lam", lam)) if v is not None})
+                       | {k: v for k, v in (("tau", tau), ("lam", lam), ("timestep", timestep)) if v is not None})
     elif task == "student":
         _train_student(sets, out, teacher, envs, iterations, resume, seed,
                        {} if arm_occlusion is None else {"arm_occlusion": arm_occlusion})

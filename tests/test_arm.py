@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gomp.envs import robot
-from gomp.envs.gomp_env import EnvConfig
+from gomp.envs.gomp_env import PAPER_TIMESTEP, EnvConfig
 from gomp.envs.ik import CARRY, DiffIK
 from gomp_data import gripper
 from gomp_data.errors import ConfigError
@@ -107,7 +107,7 @@ def test_the_servos_settle_at_the_environments_timestep_where_they_chatter_at_th
     """At the paper's 1/80 s the two joints' saturated torques flip sign every step and keep
     them past Franka's speed limits (measured: 5.5 rad/s); at the environment's step they come
     to rest (`EnvConfig.timestep`)."""
-    assert speed_after_a_counter_turn(1 / 80) > robot.QDOT_MAX[0]
+    assert speed_after_a_counter_turn(PAPER_TIMESTEP) > robot.QDOT_MAX[0]
     assert speed_after_a_counter_turn(EnvConfig.timestep) < 0.01
 
 

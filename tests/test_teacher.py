@@ -14,8 +14,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from gomp.envs.gomp_env import PAPER_TIMESTEP, EnvConfig
 from gomp.runners.teacher import (ACTION_SCALES, REST_SPEEDS, TeacherConfig, episode_statistics, latest_checkpoint,
-                                  runner_config, stage, train)
+                                  read_policy, runner_config, stage, train)
 from gomp.envs.initial import InitialParams
 from gomp_data import shards
 from gomp_data.errors import ConfigError
@@ -80,6 +81,11 @@ def test_a_short_run_checkpoints_and_resumes(sets, trained):
     assert json.loads((out / "teacher.json").read_text())["training_objects"] == ["cracker_box"]
     assert (out / "curve.png").stat().st_size > 0 and list(out.glob("events.out.tfevents.*"))
     saved = torch.load(out / "model_1.pt", weights_only=False)
+    record = json.loads((out / "teacher.json").read_text())
+    assert record["env"]["timestep"] == EnvConfig.timestep  # recorded though the caller left it to the default
+    del record["env"]["timestep"]  # a record from before the step was recorded: it ran at the paper's
+    (out / "teacher.json").write_text(json.dumps(record))
+    assert read_policy(out / "model_1.pt")["env"]["timestep"] == PAPER_TIMESTEP
     resumed = train(sets, out, TeacherConfig(envs=2, iterations=3, save_interval=1, mini_batches=1, schedule="fixed",
                                              learning_epochs=1),
                     resume=True, starts="perturbed", approach="fixed",
@@ -89,6 +95,7 @@ def test_a_short_run_checkpoints_and_resumes(sets, trained):
     assert meta["config"] | {"iterations": 2} == asdict(TeacherConfig(envs=4, iterations=2, save_interval=1, mini_batches=2))
     assert meta["starts"] == "non-graspable" and meta["episode_steps"] == 12 and meta["config"]["iterations"] == 3
     assert meta["env"]["approach"] == "any"  # the run's own, though its record (from before the setting) lacked it
+    assert meta["env"]["timestep"] == PAPER_TIMESTEP  # likewise its physics step
     after = torch.load(out / "model_2.pt", weights_only=False)
     assert saved["iter"] == 1 and after["iter"] == 2
     moved = [not torch.equal(saved["actor_state_dict"][k], after["actor_state_dict"][k]) for k in saved["actor_state_dict"]]

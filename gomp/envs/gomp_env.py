@@ -67,6 +67,10 @@ HOME_ROTATION = Rotation.from_euler("x", np.pi)
 """Approaching straight down: the gripper frame turned half a turn about world x."""
 
 
+PAPER_TIMESTEP = 1 / 80
+"""The paper's physics step (s), 8 per control period: the environment's until check Z3."""
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     timestep: float = 1 / 160
@@ -303,7 +307,7 @@ class GompEnv(VecEnv):
         timeout = self.episode_length_buf.cpu() >= self.max_episode_length
         done = success | off | timeout | unstable
         log = {"/step/dbar": manip.normalized.mean(), "/step/reach_m": reach_now.mean(),
-               "/step/overspeed": torch.from_numpy(overspeed(state["qvel"])).float().mean()}
+               "/step/overspeed": (torch.from_numpy(overspeed(state["qvel"])) & ~unstable).float().mean()}
         if done.any():
             log |= {"/episode/success": success[done].float().mean(), "/episode/off_table": off[done].float().mean(),
                     "/episode/unstable": unstable[done].float().mean()}

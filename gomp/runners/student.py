@@ -140,7 +140,7 @@ def train(sets: GraspSets, out: Path, teacher_path: Path, config: StudentConfig 
 def _learn(env: GompEnv, sets: GraspSets, out: Path, teacher: dict, config: StudentConfig, resume: bool,
            progress: Callable[[int, dict], None] | None, choice: ChoiceConfig, env_config: dict) -> list[dict]:
     meta = {"task": "student", "graspsets": sets.url, "config": asdict(config),
-            "env": teacher.get("env", {}) | {"arm_occlusion": env.cfg.arm_occlusion},
+            "env": teacher.get("env", {}) | {"arm_occlusion": env.cfg.arm_occlusion, "timestep": env.cfg.timestep},
             "teacher": {"iteration": teacher["iteration"], "graspsets": teacher["graspsets"]},
             **{k: getattr(env.cfg, k) for k in TRAINING_STARTS},
             "split": sets.split().to_dict(), "training_objects": [o.object_id for o in env.objects],

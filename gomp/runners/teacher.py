@@ -24,7 +24,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from gomp.envs import GompEnv
-from gomp.envs.gomp_env import EnvConfig
+from gomp.envs.gomp_env import PAPER_TIMESTEP, EnvConfig
 from gomp.modules.point_model import POINT_WIDTHS, POINTS
 from gomp_data.errors import ConfigError
 from gomp_data.files import atomic_path, atomic_write_text
@@ -140,20 +140,15 @@ def run_settings(out: Path, config: TeacherConfig, objects: list[str] | None, en
     return saved_config(meta, config), meta["training_objects"], env_config | own | training_starts(meta)
 
 
-TIMESTEP_UNRECORDED = 1 / 80
-"""The physics step of a run whose record does not say: the default until check Z3 (BENCHMARKS.md,
-issue 18) changed it, and records began to hold it."""
-
-
 def recorded_env(meta: dict) -> dict:
-    """A record's environment settings (`teacher.json`, a policy or student file), with the
-    physics step it trained at where the record is older than the step's recording."""
-    return {"timestep": TIMESTEP_UNRECORDED} | meta.get("env", {})
+    """A record's environment settings (`teacher.json`, a policy or student file). A record from
+    before check Z3 (BENCHMARKS.md, issue 18) holds no physics step; it ran at the paper's."""
+    return {"timestep": PAPER_TIMESTEP} | meta.get("env", {})
 
 
-ENV_RECORDED = ("robot", "robot_site", "symmetric", "approach", "objective", "references", "tau", "lam", "hand_box",
-                "timestep")
-"""The environment settings a policy is evaluated and distilled with as it trained (`teacher.json`'s `env`)."""
+ENV_RECORDED = ("robot", "robot_site", "symmetric", "approach", "objective", "references", "tau", "lam", "hand_box")
+"""The environment settings a policy is evaluated and distilled with as it trained (`teacher.json`'s
+`env`, with the physics step, which `run_record` always records)."""
 TRAINING_STARTS = ("starts", "perturbation", "max_rise", "drop_region", "episode_steps")
 """The environment settings that shape a training run's episodes, recorded in `teacher.json`
 beside the robot. Distillation takes them (the student learns where the teacher is competent);

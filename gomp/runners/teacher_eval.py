@@ -46,7 +46,7 @@ def build_actor(policy: dict, obs: TensorDict) -> torch.nn.Module:
 def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConfig = EvalConfig(),
              progress=None, build=build_actor, **env_config) -> tuple[dict, list[tuple]]:
     """The report (overall, seen, unseen, per object, every episode) and the strip's rows, in
-    environments with the robot of the policy's training (`env_config` overriding);
+    environments with the robot and physics step of the policy's training (`env_config` overriding);
     `progress(done, total)` after each episode, the total without the objects left out. `build`
     makes the acting network from the policy file and the observations (the student's, for
     Table 1's student row)."""
@@ -75,9 +75,10 @@ def evaluate(policy: dict, sets: GraspSets, objects: list[str], config: EvalConf
 
 
 def episode_settings(env: GompEnv) -> dict:
-    """What an evaluation's episodes started from and were scored against, for its report, and
-    with partial clouds whether the arm was in them."""
-    return ({k: getattr(env.cfg, k) for k in ("starts", "approach", "perturbation", "max_rise", "drop_region", "symmetric")}
+    """What an evaluation's episodes started from and were scored against, and the physics step
+    they ran at, for its report, and with partial clouds whether the arm was in them."""
+    return ({k: getattr(env.cfg, k) for k in ("starts", "approach", "perturbation", "max_rise", "drop_region", "symmetric",
+                                               "timestep")}
             | ({"arm_occlusion": env.cfg.arm_occlusion} if env.cfg.partial_cloud else {}))
 
 
