@@ -28,15 +28,16 @@ from scripted_push import make_pusher  # noqa: E402
 from gomp.envs import GompEnv  # noqa: E402
 from gomp.envs.gomp_env import PAPER_TIMESTEP, overspeed  # noqa: E402
 
-CHANGES = ("none (1/80 s)", "1/100 s", "1/120 s", "1/160 s", "1/320 s", "armature 0.3", "servo damping on the joints",
-           "no torque limits")
+STEPS = {"1/100 s": 1 / 100, "1/120 s": 1 / 120, "1/160 s": 1 / 160, "1/320 s": 1 / 320}
+"""The smaller physics steps tried, by name."""
+CHANGES = ("none (1/80 s)", *STEPS, "armature 0.3", "servo damping on the joints", "no torque limits")
 
 
 def changed(model: mujoco.MjModel, change: str, dofs: np.ndarray, ctrl: np.ndarray) -> mujoco.MjModel:
     """A copy of `model` with `change` (one of `CHANGES`) made to the arm (its `dofs`, actuators `ctrl`)."""
     model = copy.copy(model)
-    if change.startswith("1/"):
-        model.opt.timestep = 1 / float(change.split()[0][2:])
+    if change in STEPS:
+        model.opt.timestep = STEPS[change]
     elif change == "armature 0.3":
         model.dof_armature[dofs] = 0.3
     elif change == "servo damping on the joints":  # a joint's damping is never clipped with the servo's force
